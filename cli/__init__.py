@@ -1,0 +1,1 @@
+"""The `activescout` command: typer commands, a thin layer over the library."""

@@ -1,0 +1,23 @@
+"""`activescout maps`: what maps are available and built."""
+
+from __future__ import annotations
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from activescout.maps.store import available_maps, built_maps, bundled_scenes
+
+
+def maps() -> None:
+    """List the bundled scenes and the maps built under maps/."""
+    built, bundled = set(built_maps()), bundled_scenes()
+    table = Table("name", "title", "bundled", "built")
+    for name in available_maps():
+        title = bundled[name].title if name in bundled else ""
+        table.add_row(name, title, "yes" if name in bundled else "", "yes" if name in built else "")
+    Console().print(table)
+
+
+def register(app: typer.Typer) -> None:
+    app.command("maps")(maps)

@@ -1,0 +1,59 @@
+"""Where maps live: bundled extracts, the scene table and the cache of built maps."""
+
+from __future__ import annotations
+
+import os
+from functools import cache
+from pathlib import Path
+
+from activescout.maps.city import META_FILE, CityMap, load_city_dir
+from activescout.maps.scene import SceneParams, load_bundled_scenes
+
+MAPS_ENV = "ACTIVESCOUT_MAPS_DIR"
+
+
+def maps_dir() -> Path:
+    """``$ACTIVESCOUT_MAPS_DIR``, else the repository's ``maps/`` (next to ``src/``),
+    else ``./maps``."""
+    if os.environ.get(MAPS_ENV):
+        return Path(os.environ[MAPS_ENV])
+    repo_maps = Path(__file__).resolve().parents[3] / "maps"
+    return repo_maps if (repo_maps / "scenes.toml").exists() else Path.cwd() / "maps"
+
+
+@cache
+def _bundled(folder: Path) -> dict[str, SceneParams]:
+    table = folder / "scenes.toml"
+    return load_bundled_scenes(table) if table.exists() else {}
+
+
+def bundled_scenes() -> dict[str, SceneParams]:
+    return _bundled(maps_dir())
+
+
+def built_maps() -> list[str]:
+    root = maps_dir()
+    if not root.exists():
+        return []
+    return sorted(p.name for p in root.iterdir() if (p / META_FILE).exists())
+
+
+def available_maps() -> list[str]:
+    """Names that `load_city` accepts: built maps and bundled scenes."""
+    return sorted(set(built_maps()) | set(bundled_scenes()))
+
+
+def load_city(name: str) -> CityMap:
+    """Load a built map; a bundled scene that is not built yet is built first (once)."""
+    folder = maps_dir() / name
+    if (folder / META_FILE).exists():
+        return load_city_dir(folder)
+    if name in bundled_scenes():
+        from activescout.maps.pipeline import fetch_bundled
+
+        fetch_bundled(name)
+        return load_city_dir(folder)
+    raise KeyError(
+        f"unknown map {name!r}; available: {', '.join(available_maps()) or 'none'} "
+        f"(build one with `activescout fetch-map`)"
+    )
