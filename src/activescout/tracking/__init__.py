@@ -1,0 +1,21 @@
+"""Tracking: grid Bayes filters over the filter grid, one per found target plus a spare."""
+
+from activescout.tracking.filter import GridBayesFilter
+from activescout.tracking.kernels import (
+    DEFAULT_KERNEL,
+    KERNELS,
+    corner_ring_kernel,
+    gaussian_kernel,
+    make_kernel,
+)
+from activescout.tracking.tracker import MultiTargetTracker
+
+__all__ = [
+    "DEFAULT_KERNEL",
+    "KERNELS",
+    "GridBayesFilter",
+    "MultiTargetTracker",
+    "corner_ring_kernel",
+    "gaussian_kernel",
+    "make_kernel",
+]

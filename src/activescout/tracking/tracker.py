@@ -1,0 +1,78 @@
+"""Tracking an unknown number of targets: one filter per found target plus a spare.
+
+The paper keeps "always 1 extra filter that has not been assigned a target": it
+stands for "some target not found yet", starts uniform, is updated by every
+no-detection like the others, and is handed to the first detection of a new target
+id, after which a fresh uniform spare is made. Identities are perfect (the paper's
+assumption), so a detection's target id picks its filter directly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from activescout.maps.grid import FilterGrid
+from activescout.tracking.filter import GridBayesFilter
+
+
+class MultiTargetTracker:
+    """Filters keyed by target id, always with one spare (the last row).
+
+    Args:
+        grid, kernel, detect_prob, detection_sigma_m: as for
+            :class:`~activescout.tracking.filter.GridBayesFilter`.
+    """
+
+    def __init__(self, grid: FilterGrid, kernel: np.ndarray, detect_prob: float = 0.95,
+                 detection_sigma_m: float | None = None) -> None:
+        self.bank = GridBayesFilter(grid, 1, kernel, detect_prob, detection_sigma_m)
+        self._row_of: dict[int, int] = {}
+        self._row_ids: list[int | None] = [None]
+
+    @property
+    def row_target_ids(self) -> list[int | None]:
+        """Target id of every filter row; ``None`` for the spare (always the last row)."""
+        return list(self._row_ids)
+
+    @property
+    def found_ids(self) -> list[int]:
+        """Target ids seen at least once, in the order they were found."""
+        return [i for i in self._row_ids if i is not None]
+
+    @property
+    def spare_row(self) -> int:
+        return len(self._row_ids) - 1
+
+    def step(self, visibility: np.ndarray, detections: dict[int, np.ndarray] | None = None) -> None:
+        """One control step: predict every filter, then update with this step's view.
+
+        Args:
+            visibility: (N,) in [0, 1] or bool, cells in view and not occluded.
+            detections: target id -> detected position (2,) or (3,) metres.
+        """
+        detections = detections or {}
+        self.bank.predict()
+        for target_id in sorted(detections):
+            if target_id not in self._row_of:
+                self._assign_spare(int(target_id))
+        rows = {self._row_of[int(t)]: np.asarray(z, float) for t, z in detections.items()}
+        self.bank.update(visibility, rows)
+
+    def estimates(self, target_ids) -> np.ndarray:
+        """(m, 2) estimated positions (metres) of the given target ids: the posterior mean
+        of a found target's filter, else of the spare (the best guess for a target never
+        seen)."""
+        means = self.bank.estimate()
+        rows = [self._row_of.get(int(t), self.spare_row) for t in target_ids]
+        return means[rows].reshape(len(rows), 2)
+
+    def filter_weights(self) -> np.ndarray:
+        """(F, N) weights, rows ordered as :attr:`row_target_ids`."""
+        return self.bank.weights
+
+    def _assign_spare(self, target_id: int) -> None:
+        row = self.spare_row
+        self._row_of[target_id] = row
+        self._row_ids[row] = target_id
+        self.bank.add_filter()
+        self._row_ids.append(None)

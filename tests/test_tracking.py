@@ -1,0 +1,163 @@
+"""Grid Bayes filters and the multi-target tracker on a small box city."""
+
+import numpy as np
+import pytest
+
+from activescout.maps.synthetic import box_city
+from activescout.tracking import (
+    KERNELS,
+    GridBayesFilter,
+    MultiTargetTracker,
+    corner_ring_kernel,
+    gaussian_kernel,
+    make_kernel,
+)
+
+
+@pytest.fixture(scope="module")
+def city():
+    # 40 x 40 cells of 10 m over [-200, 200]^2, two buildings.
+    return box_city([(-60, -60, -20, 60, 40), (40, -100, 100, -40, 30)])
+
+
+def region_mask(grid, x0, x1, y0, y1):
+    c = grid.centres_m
+    return (c[:, 0] >= x0) & (c[:, 0] <= x1) & (c[:, 1] >= y0) & (c[:, 1] <= y1)
+
+
+def test_kernels_are_normalised_and_symmetric():
+    ring = corner_ring_kernel()
+    assert ring.shape == (5, 5) and ring[2, 2] == 0
+    assert ring.sum() == pytest.approx(1.0)
+    np.testing.assert_allclose(ring, ring.T)
+    np.testing.assert_allclose(ring, ring[::-1, ::-1])
+    g = gaussian_kernel(1.5)
+    assert g.shape == (11, 11) and g.sum() == pytest.approx(1.0)
+    assert g.argmax() == g.size // 2
+    assert set(KERNELS) >= {"ring", "gaussian"}
+    with pytest.raises(ValueError, match="unknown motion kernel"):
+        make_kernel("nope")
+
+
+@pytest.mark.parametrize("kernel", ["ring", "gaussian"])
+def test_predict_conserves_mass_and_keeps_buildings_empty(city, kernel):
+    grid = city.grid
+    bank = GridBayesFilter(grid, 3, make_kernel(kernel))
+    rng = np.random.default_rng(0)
+    vis = rng.random(grid.n_cells)
+    for step in range(20):
+        bank.predict()
+        bank.update(vis * (step % 2), {1: np.array([150.0, 150.0])} if step == 4 else {})
+        w = bank.weights
+        np.testing.assert_allclose(w.sum(axis=1), 1.0, rtol=1e-12)
+        assert np.all(w[:, grid.inside_building] == 0)
+        assert np.all(w >= 0)
+
+
+def test_initial_prior_is_uniform_over_free_cells(city):
+    bank = GridBayesFilter(city.grid, 2, corner_ring_kernel())
+    w = bank.weights
+    free = city.grid.free
+    np.testing.assert_allclose(w[:, free], 1.0 / free.sum())
+    assert bank.add_filter() == 2 and bank.n_filters == 3
+    np.testing.assert_allclose(bank.weights[2], w[0])
+
+
+def test_detection_collapses_posterior_near_detection(city):
+    grid = city.grid
+    bank = GridBayesFilter(grid, 2, corner_ring_kernel())
+    z = np.array([123.0, -47.0])
+    vis = region_mask(grid, 50, 200, -120, 20).astype(float)
+    a = bank.weights[1, vis > 0].sum()
+    bank.update(vis, {0: z})
+    est = bank.estimate()
+    assert np.linalg.norm(est[0] - z) < 5.0
+    near = np.linalg.norm(grid.centres_m - z, axis=1) < 15.0
+    assert bank.weights[0, near].sum() > 0.99
+    # The other filter only saw the miss: the visible region drained.
+    expected = 0.05 * a / (0.05 * a + 1 - a)  # Bayes with p_d = 0.95
+    assert bank.weights[1, vis > 0].sum() == pytest.approx(expected)
+
+
+def test_repeated_misses_drain_a_region(city):
+    grid = city.grid
+    bank = GridBayesFilter(grid, 1, corner_ring_kernel(), detect_prob=0.95)
+    seen = region_mask(grid, 100, 200, 100, 200)
+    before = bank.weights[0, seen].sum()
+    masses = []
+    for _ in range(5):
+        bank.update(seen, {})
+        masses.append(bank.weights[0, seen].sum())
+    assert before > 0.05
+    assert np.all(np.diff(masses) < 0)
+    assert masses[-1] < 1e-5
+    # Soft visibility drains less than hard visibility.
+    soft = GridBayesFilter(grid, 1, corner_ring_kernel())
+    soft.update(0.5 * seen, {})
+    assert bank.weights[0, seen].sum() < soft.weights[0, seen].sum() < before
+
+
+def test_estimate_of_a_stationary_seen_target_converges(city):
+    grid = city.grid
+    rng = np.random.default_rng(1)
+    target = np.array([145.0, 75.0])
+    bank = GridBayesFilter(grid, 1, corner_ring_kernel())
+    view = region_mask(grid, 80, 200, 20, 160)
+    errors = []
+    for _ in range(60):
+        bank.predict()
+        detected = rng.random() < 0.95
+        bank.update(view, {0: target} if detected else {})
+        errors.append(np.linalg.norm(bank.estimate()[0] - target))
+    assert errors[0] < 10.0
+    assert max(errors[10:]) < 10.0  # a missed detection does not lose it
+
+
+def test_all_zero_row_resets_to_uniform(city):
+    grid = city.grid
+    bank = GridBayesFilter(grid, 1, corner_ring_kernel(), detect_prob=1.0)
+    bank.update(np.ones(grid.n_cells), {})  # everything seen, nothing found: no mass left
+    np.testing.assert_allclose(bank.weights[0], grid.free / grid.free.sum())
+    # A detection inside a building goes to the nearest free cells.
+    bank.update(np.zeros(grid.n_cells), {0: np.array([-40.0, 0.0])})
+    assert abs(bank.estimate()[0, 1]) < 10.0
+    assert bank.weights[0, grid.inside_building].sum() == 0
+
+
+def test_update_validates_inputs(city):
+    bank = GridBayesFilter(city.grid, 1, corner_ring_kernel())
+    with pytest.raises(ValueError, match="shape"):
+        bank.update(np.zeros(3), {})
+    with pytest.raises(ValueError, match="rows"):
+        bank.update(np.zeros(city.grid.n_cells), {5: np.zeros(2)})
+
+
+def test_tracker_spare_logic(city):
+    grid = city.grid
+    tracker = MultiTargetTracker(grid, corner_ring_kernel())
+    assert tracker.row_target_ids == [None]
+    view = region_mask(grid, 100, 200, 100, 200)
+    tracker.step(view, {})
+    spare_before = tracker.filter_weights()[0].copy()
+    assert spare_before[view].sum() < 0.01  # the spare learns from misses too
+
+    z7 = np.array([150.0, 150.0])
+    tracker.step(view, {7: z7})
+    assert tracker.row_target_ids == [7, None]
+    w = tracker.filter_weights()
+    assert w.shape == (2, grid.n_cells)
+    # The new spare is uniform, except that this step's view drained it.
+    assert w[1, view].sum() < 0.01
+    np.testing.assert_allclose(w[1, ~view & grid.free], w[1, ~view & grid.free][0])
+
+    # Two new ids at once: each takes a spare; one spare is left.
+    tracker.step(view, {3: np.array([120.0, 180.0]), 9: np.array([190.0, 110.0]), 7: z7})
+    assert tracker.row_target_ids == [7, 3, 9, None]
+    assert tracker.found_ids == [7, 3, 9]
+    est = tracker.estimates([7, 3, 9, 42])
+    assert est.shape == (4, 2)
+    np.testing.assert_allclose(est[0], z7, atol=5)
+    np.testing.assert_allclose(est[1], [120, 180], atol=5)
+    # Never found: the spare's posterior mean.
+    np.testing.assert_allclose(est[3], tracker.bank.estimate()[-1])
+    assert tracker.estimates([]).shape == (0, 2)
