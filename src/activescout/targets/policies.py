@@ -1,0 +1,247 @@
+"""Ground-target policies: how the targets walk the city's ground graph.
+
+Targets live on graph nodes (= filter-grid cells, see :mod:`activescout.maps.grid`)
+and move at most one graph edge per control step. A policy is stateful (paths,
+goals) and is driven by the episode:
+
+    policy = TARGET_POLICIES["active"]()
+    cells = policy.reset(rng, city, n_targets)      # (m,) start cells
+    for each control step:
+        cells = policy.step(cells, seen, rng)       # seen: (N,) cells the scout has seen
+
+``seen`` matters only to ``active`` targets; the episode owns the seen buffer (see
+:class:`SeenBuffer`) and its reset every 10 planning steps.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse import csgraph
+
+from activescout.maps.city import CityMap
+
+
+class TargetPolicy:
+    """Base class. An implementation provides :meth:`_move` (and may extend
+    :meth:`reset` to set up its state); the base class picks start cells and checks
+    that moves stay on the graph."""
+
+    name = "base"
+
+    def reset(self, rng: np.random.Generator, city: CityMap, n_targets: int) -> np.ndarray:
+        """Distinct start cells, uniform over the free cells of the graph's largest
+        connected component (cells a walker can leave; a courtyard sealed off by
+        buildings is not a place a target can walk to). Returns (m,) int cell indices."""
+        if n_targets < 0:
+            raise ValueError(f"n_targets must be >= 0, got {n_targets}")
+        self.graph: sp.csr_matrix = city.graph.tocsr()
+        self.n_cells = city.grid.n_cells
+        self.walkable = _largest_component(self.graph, city.grid.free)
+        nodes = np.flatnonzero(self.walkable)
+        if n_targets > len(nodes):
+            raise ValueError(
+                f"{n_targets} targets do not fit on {len(nodes)} walkable cells; use fewer targets"
+            )
+        return rng.choice(nodes, size=n_targets, replace=False)
+
+    def step(self, cells: np.ndarray, seen: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Move every target at most one graph edge. ``cells`` (m,) int, ``seen`` (N,) bool;
+        returns the new (m,) cells."""
+        cells = np.asarray(cells, dtype=int)
+        seen = np.asarray(seen, dtype=bool)
+        if seen.shape != (self.n_cells,):
+            raise ValueError(f"seen must have shape ({self.n_cells},), got {seen.shape}")
+        return np.asarray(self._move(cells, seen, rng), dtype=int)
+
+    def _move(self, cells: np.ndarray, seen: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        raise NotImplementedError
+
+
+class Stationary(TargetPolicy):
+    """Targets never move (the paper's exploration experiment)."""
+
+    name = "stationary"
+
+    def _move(self, cells, seen, rng):
+        return cells.copy()
+
+
+class RandomWalk(TargetPolicy):
+    """Each step every target moves to a uniformly random graph neighbour."""
+
+    name = "random-walk"
+
+    def _move(self, cells, seen, rng):
+        return random_neighbours(self.graph, cells, rng)
+
+
+class _PathFollower(TargetPolicy):
+    """Targets that follow a stored path to a goal, one node per step; subclasses say
+    when to pick a new goal and which."""
+
+    def reset(self, rng, city, n_targets):
+        cells = super().reset(rng, city, n_targets)
+        self.goals = np.full(n_targets, -1)
+        self.paths: list[list[int]] = [[] for _ in range(n_targets)]
+        return cells
+
+    def _move(self, cells, seen, rng):
+        stale = self._needs_goal(cells, seen)
+        if stale.any():
+            idx = np.flatnonzero(stale)
+            # One Dijkstra from all re-planning targets at once.
+            dist, pred = csgraph.dijkstra(self.graph, indices=cells[idx], return_predecessors=True)
+            dist, pred = np.atleast_2d(dist), np.atleast_2d(pred)
+            for row, i in enumerate(idx):
+                goal = self._pick_goal(dist[row], seen, rng)
+                self.goals[i] = goal
+                self.paths[i] = trace_path(pred[row], cells[i], goal) if goal >= 0 else []
+        new = cells.copy()
+        for i, path in enumerate(self.paths):
+            if path:
+                new[i] = path.pop(0)
+            elif self.goals[i] < 0:  # no goal reachable
+                new[i] = self._fallback(cells[i : i + 1], rng)[0]
+        return new
+
+    def _needs_goal(self, cells, seen) -> np.ndarray:
+        raise NotImplementedError
+
+    def _pick_goal(self, dist: np.ndarray, seen: np.ndarray, rng) -> int:
+        """A goal node from the (N,) graph distances of one target, or -1 for none."""
+        raise NotImplementedError
+
+    def _fallback(self, cells, rng):
+        return cells.copy()
+
+
+class GoalSeeking(_PathFollower):
+    """Shortest path (Dijkstra) to a random walkable goal; a new goal on arrival."""
+
+    name = "goal"
+
+    def _needs_goal(self, cells, seen):
+        return (self.goals < 0) | (cells == self.goals)
+
+    def _pick_goal(self, dist, seen, rng):
+        reachable = np.flatnonzero(np.isfinite(dist) & (dist > 0))
+        return int(rng.choice(reachable)) if len(reachable) else -1
+
+
+class ActiveHiding(_PathFollower):
+    """Targets that hide from the scout (the paper's "active" policy).
+
+    Each target walks by Dijkstra to a node the scout has not seen, chosen uniformly
+    among the ``k_nearest`` unseen nodes by graph distance (its own node counts, so a
+    target on unseen ground tends to stay near it). It re-chooses when it reaches its
+    goal or the goal becomes seen. When every reachable node is seen it random-walks
+    (``when_all_seen="random-walk"``) or stays (``"stay"``).
+    """
+
+    name = "active"
+
+    def __init__(self, k_nearest: int = 10, when_all_seen: str = "random-walk") -> None:
+        if k_nearest < 1:
+            raise ValueError(f"k_nearest must be >= 1, got {k_nearest}")
+        if when_all_seen not in ("random-walk", "stay"):
+            raise ValueError(
+                f"when_all_seen must be 'random-walk' or 'stay', got {when_all_seen!r}"
+            )
+        self.k_nearest = k_nearest
+        self.when_all_seen = when_all_seen
+
+    def _needs_goal(self, cells, seen):
+        has_goal = self.goals >= 0
+        goal_seen = np.zeros_like(has_goal)
+        goal_seen[has_goal] = seen[self.goals[has_goal]]
+        # Targets without a goal (all seen) retry every step: a reset of the seen buffer
+        # or a move of the scout may have opened new hiding places.
+        return ~has_goal | (cells == self.goals) | goal_seen
+
+    def _pick_goal(self, dist, seen, rng):
+        candidates = np.flatnonzero(np.isfinite(dist) & ~seen)
+        if not len(candidates):
+            return -1
+        k = min(self.k_nearest, len(candidates))
+        nearest = candidates[np.argpartition(dist[candidates], k - 1)[:k]]
+        return int(rng.choice(nearest))
+
+    def _fallback(self, cells, rng):
+        if self.when_all_seen == "stay":
+            return cells.copy()
+        return random_neighbours(self.graph, cells, rng)
+
+
+# --- graph helpers -------------------------------------------------------------------------
+
+
+def random_neighbours(graph: sp.csr_matrix, cells: np.ndarray,
+                      rng: np.random.Generator) -> np.ndarray:
+    """(m,) a uniformly random neighbour of each cell (the cell itself if it has none)."""
+    start = graph.indptr[cells]
+    degree = graph.indptr[cells + 1] - start
+    pick = start + np.floor(rng.random(len(cells)) * degree).astype(int)
+    return np.where(degree > 0, graph.indices[np.minimum(pick, graph.nnz - 1)], cells)
+
+
+def trace_path(predecessors: np.ndarray, source: int, goal: int) -> list[int]:
+    """Nodes from ``source`` (excluded) to ``goal`` (included) along a Dijkstra
+    predecessor row rooted at ``source``."""
+    path = []
+    node = int(goal)
+    while node != source and node >= 0:
+        path.append(node)
+        node = int(predecessors[node])
+    if node != source:
+        raise ValueError(f"goal {goal} is not reachable from {source}")
+    return path[::-1]
+
+
+def _largest_component(graph: sp.csr_matrix, free: np.ndarray) -> np.ndarray:
+    """(N,) bool: free cells of the largest connected component of the ground graph."""
+    _, labels = csgraph.connected_components(graph, directed=False)
+    counts = np.bincount(labels[free], minlength=labels.max() + 1)
+    return free & (labels == counts.argmax())
+
+
+class SeenBuffer:
+    """Cells the scout has seen since the last reset (what active targets avoid).
+
+    The episode marks each control step's visible cells and calls :meth:`reset` every
+    10 planning steps (the paper), so targets may return to old hiding places."""
+
+    def __init__(self, n_cells: int) -> None:
+        self._mask = np.zeros(n_cells, dtype=bool)
+
+    @property
+    def mask(self) -> np.ndarray:
+        """(N,) bool, a copy."""
+        return self._mask.copy()
+
+    def mark(self, mask: np.ndarray) -> None:
+        """Add the cells where ``mask`` (N,) is true (or > 0 for a soft visibility)."""
+        self._mask |= np.asarray(mask) > 0
+
+    def reset(self) -> None:
+        self._mask[:] = False
+
+    @property
+    def fraction(self) -> float:
+        return float(self._mask.mean())
+
+
+#: Target policies by CLI name.
+TARGET_POLICIES: dict[str, type[TargetPolicy]] = {
+    cls.name: cls for cls in (Stationary, RandomWalk, GoalSeeking, ActiveHiding)
+}
+
+
+def make_target_policy(name: str, **options) -> TargetPolicy:
+    try:
+        cls = TARGET_POLICIES[name]
+    except KeyError:
+        raise ValueError(
+            f"unknown target policy {name!r}; choose one of {', '.join(TARGET_POLICIES)}"
+        ) from None
+    return cls(**options)

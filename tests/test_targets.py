@@ -1,0 +1,140 @@
+"""Target policies on the ground graph of a small box city."""
+
+import numpy as np
+import pytest
+from scipy.sparse import csgraph
+
+from activescout.maps.synthetic import box_city
+from activescout.targets import TARGET_POLICIES, SeenBuffer, make_target_policy
+from activescout.targets.policies import trace_path
+
+
+@pytest.fixture(scope="module")
+def city():
+    return box_city([(-60, -60, -20, 60, 40), (40, -100, 100, -40, 30), (100, 100, 140, 140, 20)])
+
+
+def run(city, name, seed, steps=60, seen=None, **options):
+    rng = np.random.default_rng(seed)
+    policy = make_target_policy(name, **options)
+    cells = policy.reset(rng, city, 6)
+    seen = np.zeros(city.grid.n_cells, bool) if seen is None else seen
+    history = [cells]
+    for _ in range(steps):
+        cells = policy.step(cells, seen, rng)
+        history.append(cells)
+    return policy, np.array(history)
+
+
+@pytest.mark.parametrize("name", list(TARGET_POLICIES))
+def test_moves_are_single_edges_on_free_cells(city, name):
+    _, hist = run(city, name, seed=3)
+    graph = city.graph.tocsr()
+    free = city.grid.free
+    assert len(set(hist[0])) == len(hist[0])  # distinct starts
+    assert free[hist].all()
+    old, new = hist[:-1].ravel(), hist[1:].ravel()
+    moved = old != new
+    if moved.any():
+        assert np.all(np.asarray(graph[old[moved], new[moved]]).ravel() > 0)
+    if name == "stationary":
+        assert not moved.any()
+    else:
+        assert moved.mean() > 0.5
+
+
+@pytest.mark.parametrize("name", list(TARGET_POLICIES))
+def test_same_seed_same_walk(city, name):
+    _, a = run(city, name, seed=11, steps=40)
+    _, b = run(city, name, seed=11, steps=40)
+    _, c = run(city, name, seed=12, steps=40)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+
+
+def test_goal_targets_reach_their_goals(city):
+    rng = np.random.default_rng(0)
+    policy = make_target_policy("goal")
+    cells = policy.reset(rng, city, 3)
+    seen = np.zeros(city.grid.n_cells, bool)
+    cells = policy.step(cells, seen, rng)
+    goals = policy.goals.copy()
+    hops = np.array([len(p) for p in policy.paths])
+    dist_m = csgraph.dijkstra(city.graph, indices=cells)[np.arange(3), goals]
+    path_m = [sum(city.graph[a, b] for a, b in zip([c, *p[:-1]], p, strict=True))
+              for c, p in zip(cells, policy.paths, strict=True)]
+    np.testing.assert_allclose(path_m, dist_m)  # shortest paths in metres
+    for step in range(1, hops.max() + 2):
+        cells = policy.step(cells, seen, rng)
+        arriving = hops == step
+        np.testing.assert_array_equal(cells[arriving], goals[arriving])
+        left = hops == step - 1
+        assert np.all(policy.goals[left] != goals[left])  # a new goal on arrival
+
+
+def test_active_targets_head_to_unseen_cells(city):
+    grid = city.grid
+    # The scout has seen everything except the north-east corner.
+    unseen = (grid.centres_m[:, 0] > 150) & (grid.centres_m[:, 1] > 150)
+    seen = ~unseen
+    policy, hist = run(city, "active", seed=5, steps=80, seen=seen)
+    assert np.all(unseen[policy.goals])
+    assert unseen[hist[-1]].all()  # 80 steps reach anywhere in a 40 x 40 grid
+    # Once hidden they stay hidden.
+    arrived = np.argmax(unseen[hist], axis=0)
+    for t, a in enumerate(arrived):
+        assert unseen[hist[a:, t]].all()
+
+
+def test_active_targets_fall_back_and_retarget_after_a_reset(city):
+    rng = np.random.default_rng(2)
+    policy = make_target_policy("active")
+    cells = policy.reset(rng, city, 4)
+    buffer = SeenBuffer(city.grid.n_cells)
+    buffer.mark(np.ones(city.grid.n_cells))
+    new = policy.step(cells, buffer.mask, rng)
+    assert np.all(policy.goals == -1)  # nothing left to hide in: random walk
+    assert np.any(new != cells)
+    buffer.reset()
+    assert buffer.fraction == 0.0
+    policy.step(new, buffer.mask, rng)
+    assert np.all(policy.goals >= 0)
+
+
+def test_active_stay_when_all_seen(city):
+    rng = np.random.default_rng(2)
+    policy = make_target_policy("active", when_all_seen="stay")
+    cells = policy.reset(rng, city, 4)
+    np.testing.assert_array_equal(policy.step(cells, np.ones(city.grid.n_cells, bool), rng), cells)
+
+
+def test_seen_buffer_accumulates():
+    buf = SeenBuffer(5)
+    buf.mark(np.array([1, 0, 0, 0, 0], bool))
+    buf.mark(np.array([0, 0, 0.3, 0, 0]))
+    np.testing.assert_array_equal(buf.mask, [1, 0, 1, 0, 0])
+    assert buf.fraction == pytest.approx(0.4)
+
+
+def test_bad_inputs(city):
+    rng = np.random.default_rng(0)
+    with pytest.raises(ValueError, match="unknown target policy"):
+        make_target_policy("teleport")
+    policy = make_target_policy("random-walk")
+    with pytest.raises(ValueError, match="fewer targets"):
+        policy.reset(rng, city, 10_000)
+    cells = policy.reset(rng, city, 2)
+    with pytest.raises(ValueError, match="seen must have shape"):
+        policy.step(cells, np.zeros(3, bool), rng)
+
+
+def test_trace_path():
+    _, pred = csgraph.dijkstra(city_graph_line(), indices=0, return_predecessors=True)
+    assert trace_path(pred, 0, 3) == [1, 2, 3]
+    assert trace_path(pred, 0, 0) == []
+
+
+def city_graph_line():
+    import scipy.sparse as sp
+
+    return sp.csr_matrix(sp.diags([1.0, 1.0, 1.0], 1, shape=(4, 4)) + sp.diags([1.0] * 3, -1))
