@@ -73,7 +73,9 @@ def validate_pose(pose: np.ndarray) -> np.ndarray:
     """Return ``pose`` as a float array of shape (..., 5), or raise ValueError saying why not."""
     pose = np.asarray(pose, dtype=np.float64)
     if pose.shape[-1:] != (5,):
-        raise ValueError(f"a pose has 5 numbers (x, y, z, yaw_deg, pitch_deg), got shape {pose.shape}")
+        raise ValueError(
+            f"a pose has 5 numbers (x, y, z, yaw_deg, pitch_deg), got shape {pose.shape}"
+        )
     if not np.all(np.isfinite(pose)):
         raise ValueError("pose contains NaN or infinity; give finite x, y, z, yaw_deg, pitch_deg")
     return pose

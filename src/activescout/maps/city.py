@@ -98,8 +98,9 @@ class CityMap:
         top = self.heights.top_at(points_m[..., :2])
         return (z >= clearance_m) & (z <= self.scene.altitude_cap_m) & (z >= top + clearance_m)
 
-    def segment_free(self, start_m: np.ndarray, end_m: np.ndarray, step_m: float = 1.0,
-                     clearance_m: float = 0.0) -> np.ndarray:
+    def segment_free(
+        self, start_m: np.ndarray, end_m: np.ndarray, step_m: float = 1.0, clearance_m: float = 0.0
+    ) -> np.ndarray:
         """True for each segment (start (..., 3) -> end (..., 3)) whose samples, ``step_m``
         apart, are all free."""
         start_m, end_m = np.broadcast_arrays(np.asarray(start_m, float), np.asarray(end_m, float))
@@ -109,8 +110,9 @@ class CityMap:
         return np.all(self.is_free(samples, clearance_m), axis=-1)
 
 
-def build_city(scene: SceneParams, buildings: list[Building], metadata: dict | None = None,
-               seed: int = 0) -> CityMap:
+def build_city(
+    scene: SceneParams, buildings: list[Building], metadata: dict | None = None, seed: int = 0
+) -> CityMap:
     """Turn footprints into the full scene: mesh, height field, grid and ground graph."""
     if not buildings:
         raise ValueError(f"map {scene.name!r} has no buildings; choose an area with buildings")
@@ -163,8 +165,9 @@ def _ground_bounds(scene: SceneParams, footprints: np.ndarray) -> tuple[float, f
     )
 
 
-def _height_field(buildings: list[Building], footprints: np.ndarray,
-                  mesh_bounds: np.ndarray) -> HeightField:
+def _height_field(
+    buildings: list[Building], footprints: np.ndarray, mesh_bounds: np.ndarray
+) -> HeightField:
     res = HEIGHT_RASTER_M
     x0, y0 = mesh_bounds[0, :2]
     cols = int(np.ceil((mesh_bounds[1, 0] - x0) / res))
@@ -240,8 +243,14 @@ def load_city_dir(folder: Path) -> CityMap:
     footprints = shapely.from_wkb(arrays["footprints_wkb"])
     buildings = [
         Building(fp, float(h), float(mh), str(i), str(s))
-        for fp, h, mh, i, s in zip(footprints, arrays["height_m"], arrays["min_height_m"],
-                                   arrays["osm_id"], arrays["height_source"], strict=True)
+        for fp, h, mh, i, s in zip(
+            footprints,
+            arrays["height_m"],
+            arrays["min_height_m"],
+            arrays["osm_id"],
+            arrays["height_source"],
+            strict=True,
+        )
     ]
     nx, ny = scene.grid_cells
     grid = FilterGrid(scene.grid_x_m, scene.grid_y_m, (ny, nx), arrays["inside_building"])
@@ -249,7 +258,10 @@ def load_city_dir(folder: Path) -> CityMap:
     graph = sp.csr_matrix(
         (arrays["graph_m"], (arrays["graph_rows"], arrays["graph_cols"])), shape=(n, n)
     )
-    heights = HeightField(tuple(arrays["height_origin_m"]), float(arrays["height_res_m"]),
-                          arrays["height_top_m"].astype(np.float64))
+    heights = HeightField(
+        tuple(arrays["height_origin_m"]),
+        float(arrays["height_res_m"]),
+        arrays["height_top_m"].astype(np.float64),
+    )
     mesh = trimesh.load(folder / MESH_FILE, process=False, force="mesh")
     return CityMap(scene, buildings, mesh, grid, graph, heights, meta)

@@ -19,8 +19,17 @@ if TYPE_CHECKING:
 GROUND_TILE_M = 40.0
 # Muted facade colours (RGB 0-255): brick, sandstone, concrete, glass, limestone, slate.
 FACADE_PALETTE = np.array(
-    [[166, 84, 64], [196, 170, 120], [150, 150, 150], [96, 130, 160], [210, 200, 180],
-     [110, 110, 125], [180, 120, 90], [140, 160, 130]], dtype=float
+    [
+        [166, 84, 64],
+        [196, 170, 120],
+        [150, 150, 150],
+        [96, 130, 160],
+        [210, 200, 180],
+        [110, 110, 125],
+        [180, 120, 90],
+        [140, 160, 130],
+    ],
+    dtype=float,
 )
 
 
@@ -39,8 +48,9 @@ def building_colours(n: int, seed: int = 0) -> np.ndarray:
     return np.clip(base * rng.uniform(0.8, 1.15, size=(n, 1)), 0, 255)
 
 
-def city_mesh(buildings: list[Building], ground_bounds_m: tuple[float, float, float, float],
-              seed: int = 0) -> trimesh.Trimesh:
+def city_mesh(
+    buildings: list[Building], ground_bounds_m: tuple[float, float, float, float], seed: int = 0
+) -> trimesh.Trimesh:
     prisms = [extrude(b) for b in buildings]
     colours = building_colours(len(prisms), seed)
     parts = [_flat_coloured(p, c, roof_shade=0.7) for p, c in zip(prisms, colours, strict=True)]

@@ -30,9 +30,13 @@ class SceneParams:
     def __post_init__(self) -> None:
         (x0, x1), (y0, y1), (nx, ny) = self.grid_x_m, self.grid_y_m, self.grid_cells
         if not (x1 > x0 and y1 > y0):
-            raise ValueError(f"scene {self.name!r}: empty grid bounds x={self.grid_x_m} y={self.grid_y_m}")
+            raise ValueError(
+                f"scene {self.name!r}: empty grid bounds x={self.grid_x_m} y={self.grid_y_m}"
+            )
         if nx < 2 or ny < 2:
-            raise ValueError(f"scene {self.name!r}: the grid needs at least 2 x 2 cells, got {nx} x {ny}")
+            raise ValueError(
+                f"scene {self.name!r}: the grid needs at least 2 x 2 cells, got {nx} x {ny}"
+            )
         lo, hi = self.waypoint_altitude_m
         if not 0 < lo <= hi <= self.altitude_cap_m:
             raise ValueError(

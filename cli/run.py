@@ -1,0 +1,108 @@
+"""`activescout run`: one episode with a chosen scout policy and target policy."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from activescout.episode.config import EpisodeConfig, load_config_file
+from activescout.recording.run_folder import default_run_dir
+
+
+def run(
+    map_name: str = typer.Option(
+        None, "--map", help="Map name (see `activescout maps`). [default: philly_cc]"
+    ),
+    policy: str = typer.Option(
+        None, help="Scout policy: gt-mi, gt-map, nerf-mi, nerf-map. [default: gt-mi]"
+    ),
+    target_policy: str = typer.Option(
+        None, help="stationary, random-walk, goal or active. [default: active]"
+    ),
+    targets: int = typer.Option(None, help="Number of targets. [default: 4]"),
+    seed: int = typer.Option(None, help="Seed of every random choice. [default: 88]"),
+    planning_steps: int = typer.Option(None, help="Planning steps after the survey. [default: 40]"),
+    control_steps: int = typer.Option(None, help="Control steps per planning step. [default: 30]"),
+    survey_images: int = typer.Option(None, help="Images of the initial survey. [default: 30]"),
+    candidates: int = typer.Option(
+        None, help="Candidate waypoints per planning step. [default: 10]"
+    ),
+    particles: int = typer.Option(None, help="Pose particles per candidate. [default: 10]"),
+    lambda_: float = typer.Option(
+        None, "--lambda", help="Weight of the detection term. [default: 10]"
+    ),
+    detect_prob: float = typer.Option(
+        None, help="Detection probability of a visible target. [default: 0.95]"
+    ),
+    kernel: str = typer.Option(
+        None, help="Filter motion kernel: ring (the reference code's) or gaussian. [default: ring]"
+    ),
+    record_images: bool = typer.Option(
+        None, "--images/--no-images", help="Record RGB-D images in the MCAP. [default: yes]"
+    ),
+    config_file: Path = typer.Option(
+        None, "--config", help="TOML/JSON file of config values; flags override it."
+    ),
+    run_dir: Path = typer.Option(
+        None, help="Run folder. [default: runs/MAP-POLICY-TARGETS-sSEED-TIME]"
+    ),
+    force: bool = typer.Option(False, help="Replace an existing run folder."),
+) -> None:
+    """Simulate one episode: survey, then planning steps of control steps, all recorded."""
+    values = load_config_file(config_file) if config_file else {}
+    flags = dict(
+        map=map_name,
+        policy=policy,
+        target_policy=target_policy,
+        targets=targets,
+        seed=seed,
+        planning_steps=planning_steps,
+        control_steps=control_steps,
+        survey_images=survey_images,
+        candidates=candidates,
+        particles=particles,
+        lambda_=lambda_,
+        detect_prob=detect_prob,
+        kernel=kernel,
+        record_images=record_images,
+    )
+    config = EpisodeConfig().override(**values).override(**flags)
+    folder = run_dir or default_run_dir(
+        Path("runs"), config.map, config.policy, config.target_policy, config.seed
+    )
+    from activescout.episode.runner import run_episode  # heavy (renderer, torch): load on use
+
+    console = Console(stderr=True)
+    with Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("mean TE {task.fields[te]:>7.1f} m"),
+        TimeElapsedColumn(),
+        console=console,
+    ) as bar:
+        task = bar.add_task(
+            f"{config.map} {config.policy} vs {config.target_policy}",
+            total=config.total_steps,
+            te=float("nan"),
+        )
+        summary = run_episode(
+            config,
+            folder,
+            force=force,
+            progress=lambda step, total, te: bar.update(task, completed=step, te=te),
+        )
+    console.print(
+        f"TE mean {summary.get('te_mean_m', float('nan')):.1f} m, "
+        f"min {summary.get('te_min_m', float('nan')):.1f} m, "
+        f"max {summary.get('te_max_m', float('nan')):.1f} m "
+        f"over {summary['steps']} steps in {summary['wall_s']:.0f} s"
+    )
+    typer.echo(str(folder))
+
+
+def register(app: typer.Typer) -> None:
+    app.command("run")(run)

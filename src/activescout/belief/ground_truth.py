@@ -1,0 +1,31 @@
+"""`GroundTruthMap`: the scout knows the city mesh (the paper's "GTmap" policies)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from activescout.belief.base import SceneBelief
+from activescout.camera import Intrinsics
+
+CLEARANCE_M = 5.0  # keep planned flight this far above rooftops and the ground
+
+
+class GroundTruthMap(SceneBelief):
+    name = "gt"
+
+    def __init__(self, world, visibility_intrinsics: Intrinsics, n_yaws: int = 4) -> None:
+        self.world = world
+        self.visibility_intrinsics = visibility_intrinsics
+        self.n_yaws = n_yaws
+
+    def visible_cells_turn(self, poses: np.ndarray) -> np.ndarray:
+        visible = self.world.visible_cells_turn(
+            poses, n_yaws=self.n_yaws, intrinsics=self.visibility_intrinsics
+        )
+        return visible.astype(np.float64)
+
+    def is_free(self, points_m: np.ndarray) -> np.ndarray:
+        return self.world.city.is_free(points_m, clearance_m=CLEARANCE_M)
+
+    def segment_free(self, start_m: np.ndarray, end_m: np.ndarray) -> np.ndarray:
+        return self.world.city.segment_free(start_m, end_m, clearance_m=CLEARANCE_M)

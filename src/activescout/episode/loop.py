@@ -1,0 +1,204 @@
+"""The episode: survey, then planning steps of control steps, every step recorded.
+
+One control step: the targets move one graph edge, the scout moves to its next pose,
+renders RGB-D, detects the targets it can see, and every filter predicts and updates.
+One planning step: the belief learns from what was seen, candidate views are scored
+and one is chosen, and a minimum-snap trajectory to it fills the next control steps.
+
+The episode owns the one random generator; the same seed and config give the same run.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from activescout.belief.base import SceneBelief
+from activescout.belief.ground_truth import GroundTruthMap
+from activescout.camera import Intrinsics
+from activescout.episode.config import EpisodeConfig
+from activescout.episode.recorder import EpisodeRecorder
+from activescout.episode.scout import Plan, ScoutPlanner
+from activescout.episode.survey import free_position_near, survey_poses
+from activescout.maps import CityMap
+from activescout.planning.trajectory import plan_trajectory
+from activescout.recording.metrics import tracking_errors_m
+from activescout.sim import World
+from activescout.targets import TARGET_POLICIES, SeenBuffer
+from activescout.tracking import MultiTargetTracker, make_kernel
+
+ProgressFn = Callable[[int, int, float], None]
+
+
+@dataclass
+class EpisodeState:
+    """What changes from step to step."""
+
+    step: int = 0
+    planning_step: int = -1  # -1 during the survey
+    pose: np.ndarray = field(default_factory=lambda: np.zeros(5))
+    target_cells: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    errors_m: list[np.ndarray] = field(default_factory=list)
+
+
+class Episode:
+    def __init__(
+        self,
+        config: EpisodeConfig,
+        city: CityMap,
+        recorder: EpisodeRecorder,
+        belief: SceneBelief | None = None,
+        progress: ProgressFn | None = None,
+    ) -> None:
+        self.config = config
+        self.city = city
+        self.rng = np.random.default_rng(config.seed)
+        self.intrinsics = Intrinsics(config.width_px, config.height_px, config.hfov_deg)
+        self.world = World(city, self.intrinsics)
+        vis = self.intrinsics.scaled(config.visibility_px)
+        self.visibility_intrinsics = vis
+        self.belief = belief or GroundTruthMap(self.world, vis, config.n_yaws)
+        self.tracker = MultiTargetTracker(
+            city.grid, make_kernel(config.kernel), detect_prob=config.detect_prob
+        )
+        self.targets = TARGET_POLICIES[config.target_policy]()
+        self.seen = SeenBuffer(city.grid.n_cells)
+        self.planner = ScoutPlanner(
+            objective=config.objective,
+            lambda_=config.lambda_,
+            choice_rule=config.choice
+            or ("argmax" if config.objective == "map" else "proportional"),
+            detect_prob=config.detect_prob,
+            false_alarm_prob=config.false_alarm_prob,
+            n_waypoints=config.candidates,
+            n_particles=config.particles,
+        )
+        self.recorder = recorder
+        self.progress = progress
+        self.state = EpisodeState()
+
+    # -- the loop ---------------------------------------------------------------------
+    def run(self) -> np.ndarray:
+        """Run to the end; returns the (steps, targets) tracking-error table."""
+        self.state.target_cells = self.targets.reset(self.rng, self.city, self.config.targets)
+        start = free_position_near(self.world, np.array(self._survey_position()))
+        for pose in survey_poses(start, self.city.scene, self.config.survey_images, self.rng):
+            self._control_step(pose)
+        for k in range(self.config.planning_steps):
+            self.state.planning_step = k
+            if k % self.config.seen_reset_every == 0 and k > 0:
+                self.seen.reset()
+            for pose in self._plan_leg():
+                self._control_step(pose)
+        return np.array(self.state.errors_m)
+
+    def _survey_position(self) -> tuple[float, float, float]:
+        x, y, _ = self.city.scene.start_m
+        return (x, y, self.city.scene.survey_altitude_m)
+
+    def _control_step(self, pose: np.ndarray) -> None:
+        timer = _Timer()
+        state, cfg = self.state, self.config
+        if state.step > 0:
+            with timer("targets"):
+                state.target_cells = self.targets.step(state.target_cells, self.seen.mask, self.rng)
+        state.pose = pose
+        true_m = self.city.grid.points_at(self.city.scene.target_altitude_m)[state.target_cells]
+        self.world.set_targets(true_m)
+        with timer("render"):
+            rgb, depth_m = self.world.render(pose)
+            detections = self.world.detect(pose, self.rng, detect_prob=cfg.detect_prob)
+            visible = self.world.visible_cells(pose, intrinsics=self.visibility_intrinsics)
+        with timer("filter"):
+            self.tracker.step(visible, {d.target_index: d.position_m[:2] for d in detections})
+            self.seen.mark(visible)
+            estimates_m = self.tracker.estimates(np.arange(cfg.targets))
+        with timer("belief"):
+            self.belief.observe(rgb, depth_m, pose)
+        errors_m = tracking_errors_m(true_m[:, :2], estimates_m)
+        state.errors_m.append(errors_m)
+        with timer("recording"):
+            self.recorder.control_step(
+                step=state.step,
+                planning_step=state.planning_step,
+                pose=pose,
+                rgb=rgb,
+                depth_m=depth_m,
+                true_m=true_m,
+                estimates_m=estimates_m,
+                errors_m=errors_m,
+                detections=detections,
+                visible=visible,
+                tracker=self.tracker,
+                seen_fraction=float(self.seen.mask[self.city.grid.free].mean()),
+                timings=timer.seconds,
+            )
+        state.step += 1
+        if self.progress:
+            self.progress(state.step, cfg.total_steps, float(errors_m.mean()))
+
+    def _plan_leg(self) -> np.ndarray:
+        timer = _Timer()
+        with timer("belief_update"):
+            belief_metrics = self.belief.update()
+        with timer("planning"):
+            plan: Plan = self.planner.plan(
+                self.belief, self.tracker.filter_weights(), self.city.scene, self.rng
+            )
+        with timer("trajectory"):
+            trajectory = plan_trajectory(
+                self.state.pose,
+                plan.goal,
+                self.belief,
+                n_steps=self.config.control_steps,
+                turn_steps=self.config.turn_steps,
+                rng=self.rng,
+            )
+            poses = self._clear_of_buildings(trajectory.poses)
+        self.recorder.planning_step(
+            self.state.step,
+            self.state.planning_step,
+            plan,
+            trajectory,
+            belief_metrics,
+            timer.seconds,
+        )
+        return poses
+
+    def _clear_of_buildings(self, poses: np.ndarray) -> np.ndarray:
+        """The simulator never lets the scout into a real building, whatever its belief."""
+        inside = self.city.inside_building(poses[:, :3])
+        if inside.any():
+            poses = poses.copy()
+            last_free = self.state.pose
+            for i in range(len(poses)):  # rare (a NeRF belief that is wrong): hold position
+                if inside[i]:
+                    poses[i, :3] = last_free[:3]
+                last_free = poses[i]
+            self.recorder.warn(
+                self.state.step,
+                f"{int(inside.sum())} planned poses were inside "
+                "buildings; the scout held position instead",
+            )
+        return poses
+
+
+class _Timer:
+    """Accumulates wall time per phase for the metrics table."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
+
+    def __call__(self, phase: str) -> _Timer:
+        self._phase = phase
+        return self
+
+    def __enter__(self) -> None:
+        self._t0 = time.perf_counter()
+
+    def __exit__(self, *exc) -> None:
+        elapsed = time.perf_counter() - self._t0
+        self.seconds[self._phase] = self.seconds.get(self._phase, 0.0) + elapsed

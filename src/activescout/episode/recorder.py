@@ -1,0 +1,187 @@
+"""`EpisodeRecorder`: what an episode writes each step, into tables and the MCAP log."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from activescout.camera import POSE_FIELDS
+from activescout.recording.mcap_log import EpisodeLog
+from activescout.recording.run_folder import CsvTable
+
+PLAN_PHASES = ("belief_update", "planning", "trajectory")
+STEP_PHASES = ("targets", "render", "filter", "belief", "recording")
+FILTER_FLOOR = 1e-3  # filter cells below this fraction of their filter's peak are not logged
+
+
+class EpisodeRecorder:
+    def __init__(
+        self,
+        log: EpisodeLog,
+        metrics: CsvTable,
+        planning: CsvTable,
+        grid,
+        target_altitude_m: float,
+        record_images: bool = True,
+        belief_metrics: tuple[str, ...] = (),
+    ) -> None:
+        self.log, self.metrics, self.planning = log, metrics, planning
+        self.grid = grid
+        self.target_altitude_m = target_altitude_m
+        self.record_images = record_images
+        self.warnings: list[str] = []
+        self.steps_done = 0
+        # Planning-step values go on the first control step of the leg they planned, so
+        # that summing a timing column over rows counts each planning step once.
+        self._blank_planning = {
+            "chosen_score": np.nan,
+            **{f"time_{k}_s": 0.0 for k in PLAN_PHASES},
+            **{f"belief_{k}": np.nan for k in belief_metrics},
+        }
+        self._pending_planning = dict(self._blank_planning)
+        self._belief_names = belief_metrics
+
+    def control_step(
+        self,
+        *,
+        step,
+        planning_step,
+        pose,
+        rgb,
+        depth_m,
+        true_m,
+        estimates_m,
+        errors_m,
+        detections,
+        visible,
+        tracker,
+        seen_fraction,
+        timings,
+    ) -> None:
+        if self.record_images:
+            self.log.camera(step, pose, rgb, depth_m)
+        else:
+            self.log.transform(step, pose)
+        ids = np.arange(len(true_m), dtype=np.float32)
+        self.log.points("/targets/true", step, true_m, {"target": ids})
+        est = np.column_stack([estimates_m, np.full(len(estimates_m), self.target_altitude_m)])
+        self.log.points("/targets/estimate", step, est, {"target": ids})
+        self._filters(step, tracker)
+        seen = self.grid.points_at(0.5)[np.asarray(visible, dtype=bool)]
+        self.log.points("/tracking/visible_cells", step, seen)
+        self.log.end_step()
+        self.metrics.write(
+            self._row(
+                step,
+                planning_step,
+                pose,
+                true_m,
+                estimates_m,
+                errors_m,
+                detections,
+                seen_fraction,
+                timings,
+            )
+        )
+        self.steps_done = step + 1
+
+    def _filters(self, step: int, tracker) -> None:
+        weights = tracker.filter_weights()
+        keep = weights >= FILTER_FLOOR * weights.max(axis=1, keepdims=True)
+        rows, cells = np.nonzero(keep)
+        xyz = self.grid.points_at(0.0)[cells]
+        ids = [-1 if i is None else i for i in tracker.row_target_ids]  # -1: the spare
+        target_ids = np.asarray(ids, dtype=np.float32)[rows]
+        self.log.points(
+            "/tracking/filters",
+            step,
+            xyz,
+            {
+                "weight": weights[rows, cells],
+                "filter": rows.astype(np.float32),
+                "target": target_ids,
+            },
+        )
+
+    def _row(
+        self,
+        step,
+        planning_step,
+        pose,
+        true_m,
+        estimates_m,
+        errors_m,
+        detections,
+        seen_fraction,
+        timings,
+    ) -> dict:
+        row = {
+            "step": step,
+            "planning_step": planning_step,
+            "phase": "survey" if planning_step < 0 else "plan",
+        }
+        row.update({name: float(v) for name, v in zip(POSE_FIELDS, pose, strict=True)})
+        for i, (t, e, err) in enumerate(zip(true_m, estimates_m, errors_m, strict=True)):
+            row.update(
+                {
+                    f"true_x_{i}": t[0],
+                    f"true_y_{i}": t[1],
+                    f"est_x_{i}": e[0],
+                    f"est_y_{i}": e[1],
+                    f"error_m_{i}": err,
+                }
+            )
+        row["mean_error_m"] = float(np.mean(errors_m))
+        row["detected"] = " ".join(str(d.target_index) for d in detections)
+        row["seen_fraction"] = seen_fraction
+        row.update({f"time_{k}_s": timings.get(k, 0.0) for k in STEP_PHASES})
+        row.update(self._pending_planning)
+        self._pending_planning = dict(self._blank_planning)
+        return row
+
+    def planning_step(self, step, planning_step, plan, trajectory, belief_metrics, timings) -> None:
+        w, p, _ = plan.particles.shape
+        particles = plan.particles.reshape(-1, 5)
+        candidate = np.repeat(np.arange(w), p).astype(np.float32)
+        self.log.points(
+            "/planner/candidates",
+            step,
+            particles[:, :3],
+            {
+                "score": np.repeat(plan.scores, p),
+                "candidate": candidate,
+                "chosen": (candidate == plan.chosen).astype(np.float32),
+            },
+        )
+        self.log.points("/planner/goal", step, plan.goal[None, :3])
+        self.log.points("/planner/trajectory", step, trajectory.poses[:, :3])
+        for message in trajectory.warnings:
+            self.warn(step, message)
+        for c in range(w):
+            row = {
+                "planning_step": planning_step,
+                "step": step,
+                "candidate": c,
+                "chosen": int(c == plan.chosen),
+                "score": plan.scores[c],
+                "detection_sum": plan.detection_terms[c].sum(),
+            }
+            row.update({f"scene_{k}": v[c] for k, v in plan.scene_terms.items()})
+            row["detection_by_filter"] = " ".join(f"{v:.6g}" for v in plan.detection_terms[c])
+            row.update(
+                {name: float(v) for name, v in zip(POSE_FIELDS, plan.waypoints[c], strict=True)}
+            )
+            self.planning.write(row)
+        self._pending_planning = {
+            "chosen_score": float(plan.scores[plan.chosen]),
+            **{f"time_{k}_s": timings.get(k, 0.0) for k in PLAN_PHASES},
+            **{f"belief_{k}": belief_metrics.get(k, np.nan) for k in self._belief_names},
+        }
+
+    def warn(self, step: int, message: str) -> None:
+        self.warnings.append(f"step {step}: {message}")
+        self.log.text(step, message, level=3)
+
+    def close(self) -> None:
+        self.log.close()
+        self.metrics.close()
+        self.planning.close()

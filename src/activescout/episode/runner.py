@@ -1,0 +1,102 @@
+"""`run_episode`: one episode into one run folder, safe against errors and Ctrl-C."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from activescout.camera import DEPTH_KIND, SKY_DEPTH_M, Intrinsics
+from activescout.episode.config import EpisodeConfig
+from activescout.episode.loop import Episode, ProgressFn
+from activescout.episode.recorder import EpisodeRecorder
+from activescout.errors import UserError
+from activescout.maps import load_city
+from activescout.recording import run_folder as rf
+from activescout.recording.mcap_log import EpisodeLog
+from activescout.recording.metrics import tracking_error_summary
+
+
+def run_episode(
+    config: EpisodeConfig, run_dir: Path, force: bool = False, progress: ProgressFn | None = None
+) -> dict:
+    """Run one episode, recording into ``run_dir``; returns the summary.
+
+    Everything that can be checked is checked before the folder is created, so bad
+    input leaves nothing behind. Once running, an error or Ctrl-C still closes the log
+    (a valid MCAP with every completed step) and writes a summary saying what happened.
+    """
+    try:
+        city = load_city(config.map)
+    except KeyError as exc:
+        raise UserError(str(exc.args[0])) from exc
+    belief = _belief(config)
+    run_dir = rf.prepare_run_dir(run_dir, force)
+    rf.write_json(run_dir / rf.CONFIG, _resolved_config(config))
+    intrinsics = Intrinsics(config.width_px, config.height_px, config.hfov_deg)
+    recorder = EpisodeRecorder(
+        EpisodeLog(run_dir / rf.LOG, intrinsics),
+        rf.CsvTable(run_dir / rf.METRICS),
+        rf.CsvTable(run_dir / rf.PLANNING),
+        city.grid,
+        city.scene.target_altitude_m,
+        config.record_images,
+        belief_metrics=getattr(belief, "metric_names", ()),
+    )
+    episode = Episode(config, city, recorder, belief=belief, progress=progress)
+    started, status, error = time.perf_counter(), "failed", ""
+    try:
+        episode.run()
+        status = "complete"
+    except KeyboardInterrupt:
+        status = "interrupted"
+        raise
+    except Exception as exc:
+        error = f"{type(exc).__name__}: {exc}"
+        raise
+    finally:
+        recorder.close()
+        summary = _summary(episode, recorder, status, error, time.perf_counter() - started)
+        rf.write_json(run_dir / rf.SUMMARY, summary)
+    return summary
+
+
+def _belief(config: EpisodeConfig):
+    if not config.uses_nerf:
+        return None  # the episode builds the ground-truth belief over its own world
+    raise UserError(
+        f"policy {config.policy!r} needs the NeRF scout, which is not built yet; "
+        "use gt-mi or gt-map"
+    )
+
+
+def _resolved_config(config: EpisodeConfig) -> dict:
+    return {
+        "config": config.to_dict(),
+        "depth": {"kind": DEPTH_KIND, "sky_m": SKY_DEPTH_M},
+        "versions": rf.package_versions(),
+    }
+
+
+def _summary(
+    episode: Episode, recorder: EpisodeRecorder, status: str, error: str, seconds: float
+) -> dict:
+    errors = np.array(episode.state.errors_m)
+    summary = {
+        "status": status,
+        "steps": int(recorder.steps_done),
+        "planned_steps": episode.config.total_steps,
+        "wall_s": seconds,
+        "map": episode.config.map,
+        "policy": episode.config.policy,
+        "target_policy": episode.config.target_policy,
+        "seed": episode.config.seed,
+        "targets": episode.config.targets,
+        "warnings": recorder.warnings,
+    }
+    if error:
+        summary["error"] = error
+    if errors.size:
+        summary.update(tracking_error_summary(errors))
+    return summary

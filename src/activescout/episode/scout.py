@@ -1,0 +1,90 @@
+"""The scout's planner: candidate views scored by an objective over a belief, one chosen.
+
+A scout policy is three swappable parts: the belief it plans with (known map or NeRF),
+the objective (mutual information or the greedy MAP baseline) and the choice rule
+(multinomial sampling or argmax). The names on the command line pick all three.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from activescout.belief.base import SCENE_TERMS, SceneBelief
+from activescout.planning.candidates import sample_candidates
+from activescout.planning.choose import choose
+from activescout.planning.objectives import detection_information, expected_detections
+
+
+@dataclass
+class Plan:
+    """One planning step's candidates, their scores and the choice."""
+
+    particles: np.ndarray  # (W, P, 5) pose particles around each waypoint
+    waypoints: np.ndarray  # (W, 5) the waypoint each candidate flies to
+    detection_terms: np.ndarray  # (W, F) per filter, averaged over the particles
+    scene_terms: dict[str, np.ndarray]  # term -> (W,)
+    scores: np.ndarray  # (W,) the objective
+    chosen: int
+
+    @property
+    def goal(self) -> np.ndarray:
+        return self.waypoints[self.chosen]
+
+
+@dataclass(frozen=True)
+class ScoutPlanner:
+    objective: str  # "mi" or "map"
+    lambda_: float
+    choice_rule: str  # "proportional", "softmax" or "argmax"
+    detect_prob: float
+    false_alarm_prob: float
+    n_waypoints: int
+    n_particles: int
+
+    def plan(
+        self,
+        belief: SceneBelief,
+        weights: np.ndarray,
+        scene,
+        rng: np.random.Generator,
+    ) -> Plan:
+        """Score ``n_waypoints`` candidate distributions of ``n_particles`` poses each.
+
+        ``weights`` (F, N) are the filters after this step's update; the score of a
+        candidate is the expectation of the objective over its particles."""
+        particles = sample_candidates(
+            rng,
+            belief,
+            bounds_xy_m=(scene.grid_x_m, scene.grid_y_m),
+            altitude_range_m=scene.waypoint_altitude_m,
+            n_waypoints=self.n_waypoints,
+            n_particles=self.n_particles,
+        )
+        flat = particles.reshape(-1, 5)
+        visibility = belief.visible_cells_turn(flat)
+        detection = self._detection_terms(weights, visibility)
+        detection = detection.reshape(self.n_waypoints, self.n_particles, -1).mean(axis=1)
+        scene_terms = self._scene_terms(belief, flat)
+        scores = self._scores(detection, scene_terms)
+        chosen = choose(scores, rng, rule=self.choice_rule)
+        return Plan(particles, particles[:, 0], detection, scene_terms, scores, int(chosen))
+
+    def _detection_terms(self, weights: np.ndarray, visibility: np.ndarray) -> np.ndarray:
+        if self.objective == "map":
+            return expected_detections(weights, visibility, self.detect_prob)
+        return detection_information(weights, visibility, self.detect_prob, self.false_alarm_prob)
+
+    def _scene_terms(self, belief: SceneBelief, flat_poses: np.ndarray) -> dict[str, np.ndarray]:
+        if self.objective == "map":  # the greedy baseline looks at targets only
+            return {term: np.zeros(self.n_waypoints) for term in SCENE_TERMS}
+        per_pose = belief.scene_information(flat_poses)
+        return {
+            term: per_pose[term].reshape(self.n_waypoints, self.n_particles).mean(axis=1)
+            for term in SCENE_TERMS
+        }
+
+    def _scores(self, detection: np.ndarray, scene_terms: dict[str, np.ndarray]) -> np.ndarray:
+        scene = sum(scene_terms.values())
+        return scene + self.lambda_ * detection.sum(axis=1)

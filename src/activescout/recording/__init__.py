@@ -1,0 +1,1 @@
+"""Recording: run folders (config, metrics tables, summary) and the MCAP episode log."""

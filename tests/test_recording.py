@@ -1,0 +1,78 @@
+import numpy as np
+import pytest
+from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
+from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
+
+from activescout.camera import Intrinsics
+from activescout.recording.mcap_log import EpisodeLog, read_log
+from activescout.recording.metrics import tracking_error_summary
+
+
+def write_steps(path, n_steps, close=True):
+    log = EpisodeLog(path, Intrinsics(16, 12, 90.0))
+    rng = np.random.default_rng(0)
+    for step in range(n_steps):
+        rgb = rng.integers(0, 255, (12, 16, 3), dtype=np.uint8)
+        depth = rng.uniform(0, 100, (12, 16)).astype(np.float32)
+        log.camera(step, np.array([0, 0, 50, 10.0 * step, -45]), rgb, depth)
+        log.points("/targets/true", step, rng.uniform(size=(3, 3)), {"target": np.arange(3)})
+        log.end_step()
+    if close:
+        log.close()
+    return log
+
+
+def messages(path, reader_cls=None):
+    with open(path, "rb") as f:
+        reader = (
+            reader_cls(f, decoder_factories=[DecoderFactory()])
+            if reader_cls
+            else make_reader(f, decoder_factories=[DecoderFactory()])
+        )
+        return [(c.topic, m.log_time, msg) for _, c, m, msg in reader.iter_decoded_messages()]
+
+
+def test_log_reads_back_with_expected_counts_and_content(tmp_path):
+    path = tmp_path / "episode.mcap"
+    write_steps(path, 3)
+    got = messages(path)
+    topics = [t for t, _, _ in got]
+    for topic in (
+        "/scout/camera/rgb",
+        "/scout/camera/depth",
+        "/scout/camera/calibration",
+        "/tf",
+        "/scout/pose",
+        "/targets/true",
+    ):
+        assert topics.count(topic) == 3, topic
+    depth = next(m for t, _, m in got if t == "/scout/camera/depth")
+    assert depth.DESCRIPTOR.full_name == RawImage.DESCRIPTOR.full_name
+    assert depth.encoding == "32FC1"
+    image = np.frombuffer(depth.data, dtype="<f4").reshape(depth.height, depth.width)
+    assert image.max() <= 100.0 and image.min() >= 0.0
+    cloud = next(m for t, _, m in got if t == "/targets/true")
+    assert cloud.DESCRIPTOR.full_name == PointCloud.DESCRIPTOR.full_name
+    assert [f.name for f in cloud.fields] == ["x", "y", "z", "target"]
+    assert sorted({lt for _, lt, _ in got}) == [0, 1_000_000_000, 2_000_000_000]
+
+
+def test_log_cut_off_mid_run_keeps_every_completed_step(tmp_path):
+    """A crash during step 3 (no summary, no footer) still leaves steps 0-2 readable."""
+    path = tmp_path / "episode.mcap"
+    log = write_steps(path, 3, close=False)
+    log.camera(3, np.zeros(5), np.zeros((12, 16, 3), np.uint8), np.zeros((12, 16), np.float32))
+    # the process dies here: step 3 was never flushed, the file never finished
+    got, complete = read_log(path)
+    assert not complete
+    assert [t for t, *_ in got].count("/scout/camera/rgb") == 3
+
+
+def test_tracking_error_summary_definitions():
+    errors = np.array([[10.0, 100.0], [20.0, 300.0], [0.0, 200.0]])
+    s = tracking_error_summary(errors)
+    assert s["te_mean_m"] == pytest.approx((10 + 200) / 2)
+    assert s["te_min_m"] == pytest.approx((0 + 100) / 2)
+    assert s["te_max_m"] == pytest.approx((20 + 300) / 2)
