@@ -1,6 +1,2 @@
-"""The episode: the paper's experiment loop, its config and its recording."""
-
-from activescout.episode.config import EpisodeConfig
-from activescout.episode.runner import run_episode
-
-__all__ = ["EpisodeConfig", "run_episode"]
+"""The episode: the paper's experiment loop (`loop`), its config (`config`), the runner
+that records it into a run folder (`runner.run_episode`)."""

@@ -12,25 +12,27 @@ from activescout.episode.config import EpisodeConfig
 from activescout.episode.loop import Episode, ProgressFn
 from activescout.episode.recorder import EpisodeRecorder
 from activescout.errors import UserError
-from activescout.maps import load_city
+from activescout.maps import CityMap, load_city
 from activescout.recording import run_folder as rf
 from activescout.recording.mcap_log import EpisodeLog
 from activescout.recording.metrics import tracking_error_summary
 
 
 def run_episode(
-    config: EpisodeConfig, run_dir: Path, force: bool = False, progress: ProgressFn | None = None
+    config: EpisodeConfig,
+    run_dir: Path,
+    force: bool = False,
+    progress: ProgressFn | None = None,
+    city: CityMap | None = None,
 ) -> dict:
     """Run one episode, recording into ``run_dir``; returns the summary.
 
     Everything that can be checked is checked before the folder is created, so bad
     input leaves nothing behind. Once running, an error or Ctrl-C still closes the log
     (a valid MCAP with every completed step) and writes a summary saying what happened.
+    ``city`` overrides the map named in the config (tests pass a synthetic city).
     """
-    try:
-        city = load_city(config.map)
-    except KeyError as exc:
-        raise UserError(str(exc.args[0])) from exc
+    city = city or _load_map(config.map)
     belief = _belief(config)
     run_dir = rf.prepare_run_dir(run_dir, force)
     rf.write_json(run_dir / rf.CONFIG, _resolved_config(config))
@@ -60,6 +62,13 @@ def run_episode(
         summary = _summary(episode, recorder, status, error, time.perf_counter() - started)
         rf.write_json(run_dir / rf.SUMMARY, summary)
     return summary
+
+
+def _load_map(name: str) -> CityMap:
+    try:
+        return load_city(name)
+    except KeyError as exc:
+        raise UserError(str(exc.args[0])) from exc
 
 
 def _belief(config: EpisodeConfig):
