@@ -195,6 +195,9 @@ def save_city(city: CityMap, folder: Path, extra_files: dict[str, Path] | None =
     folder.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
     try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes it private; a map folder is not
         city.mesh.export(tmp / MESH_FILE)
         np.savez_compressed(tmp / ARRAYS_FILE, **_city_arrays(city))
         meta = {**city.metadata, "scene": city.scene.to_dict()}
