@@ -1,0 +1,26 @@
+"""Planning: candidate poses, objectives over the target filters, the choice, trajectories."""
+
+from activescout.planning.candidates import FreeSpace, sample_candidates
+from activescout.planning.choose import choice_probabilities, choose
+from activescout.planning.objectives import (
+    OBJECTIVES,
+    binary_entropy,
+    detection_information,
+    expected_detections,
+)
+from activescout.planning.trajectory import Trajectory, free_path, plan_trajectory, segments_free
+
+__all__ = [
+    "OBJECTIVES",
+    "FreeSpace",
+    "Trajectory",
+    "binary_entropy",
+    "choice_probabilities",
+    "choose",
+    "detection_information",
+    "expected_detections",
+    "free_path",
+    "plan_trajectory",
+    "sample_candidates",
+    "segments_free",
+]

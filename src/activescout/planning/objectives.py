@@ -1,0 +1,71 @@
+"""Planning objectives over the target filters: detection information and MAP.
+
+Shapes: ``weights`` (F, N) posterior of F filters over N grid cells (rows sum to 1);
+``visibility`` (C, N) the probability in [0, 1] that a target in each cell would be in
+view of candidate C (for the planner: the union over the final yaw turn, averaged
+over the candidate's pose particles). Both objectives are two matrix products, so
+100 candidates x 5 filters x 8000 cells cost a few milliseconds.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def binary_entropy(p: np.ndarray) -> np.ndarray:
+    """h(p) = -p ln p - (1-p) ln(1-p) in **nats**, with h(0) = h(1) = 0."""
+    p = np.clip(np.asarray(p, dtype=np.float64), 0.0, 1.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        h = -(p * np.log(p) + (1.0 - p) * np.log1p(-p))
+    return np.nan_to_num(h, nan=0.0)
+
+
+def detection_information(weights: np.ndarray, visibility: np.ndarray, detect_prob: float,
+                          false_alarm_prob: float = 1e-3) -> np.ndarray:
+    """(C, F) mutual information (nats) between each filter's target position and the
+    binary detect / no-detect outcome at each candidate.
+
+    With ``q_c = p_d v_c + p_f (1 - v_c)`` the probability of a detection when the
+    target is in cell c, the exact information of a binary observation is
+    ``I = h(sum_c w_c q_c) - sum_c w_c h(q_c)`` (DESIGN.md, "Information measures").
+    """
+    weights, visibility = _check(weights, visibility)
+    _check_prob(detect_prob, "detect_prob")
+    _check_prob(false_alarm_prob, "false_alarm_prob")
+    q = false_alarm_prob + (detect_prob - false_alarm_prob) * visibility  # (C, N)
+    p_detect = q @ weights.T  # (C, F)
+    expected_h = binary_entropy(q) @ weights.T  # (C, F)
+    # I >= 0 exactly (Jensen); clip the rounding error.
+    return np.maximum(binary_entropy(p_detect) - expected_h, 0.0)
+
+
+def expected_detections(weights: np.ndarray, visibility: np.ndarray,
+                        detect_prob: float) -> np.ndarray:
+    """(C, F) expected number of detections of each filter's target at each candidate:
+    posterior mass in view times p_d (the greedy "MAP" baseline of the paper)."""
+    weights, visibility = _check(weights, visibility)
+    _check_prob(detect_prob, "detect_prob")
+    return detect_prob * (visibility @ weights.T)
+
+
+#: Objectives by policy: ``OBJECTIVES[name](weights, visibility, detect_prob) -> (C, F)``.
+OBJECTIVES = {
+    "mi": detection_information,
+    "map": expected_detections,
+}
+
+
+def _check(weights: np.ndarray, visibility: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    weights = np.atleast_2d(np.asarray(weights, dtype=np.float64))
+    visibility = np.atleast_2d(np.asarray(visibility, dtype=np.float64))
+    if weights.ndim != 2 or visibility.ndim != 2 or weights.shape[1] != visibility.shape[1]:
+        raise ValueError(
+            f"weights (F, N) and visibility (C, N) must share N; got {weights.shape} and "
+            f"{visibility.shape}"
+        )
+    return weights, visibility
+
+
+def _check_prob(p: float, name: str) -> None:
+    if not 0.0 <= p <= 1.0:
+        raise ValueError(f"{name} must be in [0, 1], got {p}")

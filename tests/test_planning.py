@@ -1,0 +1,240 @@
+"""Planning: objectives, candidates, the choice rule and trajectories."""
+
+import itertools
+
+import numpy as np
+import pytest
+
+from activescout.maps.synthetic import box_city
+from activescout.planning import (
+    binary_entropy,
+    choice_probabilities,
+    choose,
+    detection_information,
+    expected_detections,
+    free_path,
+    plan_trajectory,
+    sample_candidates,
+    segments_free,
+)
+
+
+@pytest.fixture(scope="module")
+def wall_city():
+    # A box taller than the altitude cap between x = -20 and 20: flights from west to
+    # east must go around it in y.
+    return box_city([(-20, -100, 20, 100, 200), (60, 60, 120, 120, 50)], altitude_cap_m=120)
+
+
+# --- objectives -------------------------------------------------------------------------------
+
+
+def brute_force_mi(w, v, p_d, p_f):
+    """I(theta; y) by enumerating target cell x detection outcome."""
+    q = p_d * v + p_f * (1 - v)
+    p_y1 = float(np.sum(w * q))
+    total = 0.0
+    for c, y in itertools.product(range(len(w)), (0, 1)):
+        p_y_given_c = q[c] if y else 1 - q[c]
+        p_y = p_y1 if y else 1 - p_y1
+        if w[c] > 0 and p_y_given_c > 0:
+            total += w[c] * p_y_given_c * np.log(p_y_given_c / p_y)
+    return total
+
+
+def test_mi_matches_brute_force():
+    rng = np.random.default_rng(0)
+    weights = rng.random((3, 12)) ** 3
+    weights[:, 5] = 0  # a building cell
+    weights /= weights.sum(1, keepdims=True)
+    vis = rng.random((4, 12))
+    vis[0] = vis[0] > 0.5  # hard visibility too
+    got = detection_information(weights, vis, 0.95, 1e-3)
+    assert got.shape == (4, 3)
+    want = [[brute_force_mi(w, v, 0.95, 1e-3) for w in weights] for v in vis]
+    np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-14)
+
+
+def test_mi_zero_when_nothing_visible_and_max_at_half_mass():
+    n = 10
+    w = np.full((1, n), 1.0 / n)
+    assert detection_information(w, np.zeros((1, n)), 0.95)[0, 0] == pytest.approx(0, abs=1e-15)
+    # p_f = 0, p_d = 1: I = h(visible mass), largest (ln 2) at half the mass.
+    vis = np.array([np.arange(n) < k for k in range(n + 1)], float)
+    mi = detection_information(w, vis, 1.0, 0.0)[:, 0]
+    assert mi.argmax() == n // 2
+    assert mi[n // 2] == pytest.approx(np.log(2))
+    np.testing.assert_allclose(mi, binary_entropy(np.arange(n + 1) / n), atol=1e-12)
+    # Everything visible with a perfect detector: the outcome is certain, no information.
+    assert mi[-1] == pytest.approx(0, abs=1e-12)
+
+
+def test_expected_detections():
+    w = np.array([[0.5, 0.5, 0.0], [0.0, 0.2, 0.8]])
+    vis = np.array([[1.0, 0.0, 1.0], [0.5, 0.5, 0.5]])
+    want = 0.9 * np.array([[0.5, 0.8], [0.5, 0.5]])
+    np.testing.assert_allclose(expected_detections(w, vis, 0.9), want)
+    with pytest.raises(ValueError, match="share N"):
+        expected_detections(w, np.ones((2, 4)), 0.9)
+
+
+# --- choice -------------------------------------------------------------------------------------
+
+
+def test_choose_rules():
+    rng = np.random.default_rng(0)
+    scores = np.array([0.0, 1.0, 3.0])
+    np.testing.assert_allclose(choice_probabilities(scores), [0, 0.25, 0.75])
+    np.testing.assert_allclose(choice_probabilities(scores, "argmax"), [0, 0, 1])
+    soft = choice_probabilities(scores, "softmax", temperature=1.0)
+    np.testing.assert_allclose(soft, np.exp(scores) / np.exp(scores).sum())
+    np.testing.assert_allclose(choice_probabilities(np.zeros(4)), 0.25)
+    np.testing.assert_allclose(choice_probabilities(np.zeros(4), "argmax"), 0.25)
+    counts = np.bincount([choose(scores, rng) for _ in range(2000)], minlength=3)
+    assert counts[0] == 0 and 0.7 < counts[2] / 2000 < 0.8
+    assert choose(scores, rng, "argmax") == 2
+    with pytest.raises(ValueError, match="unknown choice rule"):
+        choose(scores, rng, "best")
+    with pytest.raises(ValueError, match="NaN"):
+        choose(np.array([np.nan, 1.0]), rng)
+
+
+# --- candidates --------------------------------------------------------------------------------
+
+
+def test_candidates_free_and_in_bounds(wall_city):
+    rng = np.random.default_rng(3)
+    bounds = ((-150.0, 150.0), (-150.0, 150.0))
+    poses = sample_candidates(rng, wall_city, bounds, (30.0, 110.0), n_waypoints=10,
+                              n_particles=10, particle_sigma_m=15.0)
+    assert poses.shape == (10, 10, 5)
+    xyz = poses[..., :3].reshape(-1, 3)
+    assert wall_city.is_free(xyz).all()
+    assert np.all((xyz[:, :2] >= -150) & (xyz[:, :2] <= 150))
+    assert np.all((xyz[:, 2] >= 30) & (xyz[:, 2] <= 110))
+    assert np.all((poses[..., 3] >= -180) & (poses[..., 3] < 180))
+    assert np.all((poses[..., 4] >= -90) & (poses[..., 4] <= 0))
+    # Particles cluster around their waypoint.
+    spread = np.linalg.norm(poses[:, 1:, :3] - poses[:, :1, :3], axis=-1)
+    assert np.median(spread) < 40
+    again = sample_candidates(np.random.default_rng(3), wall_city, bounds, (30.0, 110.0),
+                              particle_sigma_m=15.0)
+    np.testing.assert_array_equal(poses, again)
+
+
+def test_candidates_fail_clearly_in_solid_space(wall_city):
+    with pytest.raises(ValueError, match="free waypoints"):
+        sample_candidates(np.random.default_rng(0), wall_city, ((-15, 15), (-50, 50)),
+                          (10, 100), max_tries=3)
+
+
+# --- trajectories ------------------------------------------------------------------------------
+
+
+def assert_never_inside(city, poses, path):
+    assert city.is_free(poses[:, :3]).all()
+    assert segments_free(city, path[:-1], path[1:]).all()
+
+
+def test_straight_line_when_free(wall_city):
+    start, goal = np.array([-100, -150, 60, 0, -30.0]), np.array([100, -150, 80, 90, -60.0])
+    traj = plan_trajectory(start, goal, wall_city, n_steps=30, turn_steps=10)
+    assert traj.method == "minsnap" and traj.warnings == []
+    assert len(traj.path_m) == 2
+    assert traj.poses.shape == (30, 5)
+    np.testing.assert_allclose(traj.poses[19, :3], goal[:3])
+    # Pitch is linear in time over the travel steps.
+    np.testing.assert_allclose(traj.poses[:20, 4], np.linspace(-30, -60, 21)[1:])
+    # The travel stays on the segment.
+    d = traj.poses[:20, :3] - start[:3]
+    direction = (goal[:3] - start[:3]) / np.linalg.norm(goal[:3] - start[:3])
+    np.testing.assert_allclose(np.linalg.norm(np.cross(d, direction), axis=1), 0, atol=1e-6)
+
+
+def test_goes_around_a_tall_building(wall_city):
+    start, goal = np.array([-100, 0, 60, 0, -30.0]), np.array([100, 0, 60, 180, -45.0])
+    traj = plan_trajectory(start, goal, wall_city, n_steps=30, turn_steps=10)
+    assert traj.poses.shape == (30, 5)
+    assert len(traj.path_m) > 2
+    assert_never_inside(wall_city, traj.poses, traj.path_m)
+    assert np.abs(traj.poses[:, 1]).max() > 100  # it went round the end of the wall
+    np.testing.assert_allclose(traj.poses[19, :3], goal[:3], atol=1e-6)
+
+
+def test_final_turn_covers_360_degrees(wall_city):
+    start, goal = np.array([-100, -150, 60, 0, -30.0]), np.array([100, -150, 80, 90, -40.0])
+    traj = plan_trajectory(start, goal, wall_city, n_steps=30, turn_steps=12,
+                           rng=np.random.default_rng(0), pitch_wobble_deg=5.0)
+    turn = traj.poses[17:]  # the arrival pose then 12 turn poses
+    np.testing.assert_allclose(turn[:, :3], np.broadcast_to(goal[:3], turn[:, :3].shape))
+    headings = np.sort(turn[:, 3] % 360)
+    gaps = np.diff(np.r_[headings, headings[0] + 360])
+    assert gaps.max() <= 30 + 1e-9
+    assert np.ptp(turn[1:, 4]) > 2 and np.all(np.abs(turn[:, 4] + 40) <= 5 + 1e-9)
+    assert turn[-1, 3] % 360 == pytest.approx(90)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_random_start_goal_pairs_never_enter_buildings(wall_city, seed):
+    rng = np.random.default_rng(seed)
+    poses = sample_candidates(rng, wall_city, ((-180, 180), (-180, 180)), (20, 110),
+                              n_waypoints=2, n_particles=1)
+    traj = plan_trajectory(poses[0, 0], poses[1, 0], wall_city, n_steps=20, turn_steps=4, rng=rng)
+    assert traj.poses.shape == (20, 5)
+    assert_never_inside(wall_city, traj.poses, traj.path_m)
+    np.testing.assert_allclose(traj.poses[15, :3], poses[1, 0, :3], atol=1e-6)
+
+
+def test_fallback_when_minsnap_fails(wall_city, monkeypatch):
+    import activescout.planning.trajectory as trajectory
+
+    def broken(*args, **kwargs):
+        raise ArithmeticError("singular KKT matrix")
+
+    monkeypatch.setattr(trajectory, "_solve_minsnap", broken)
+    start, goal = np.array([-100, 0, 60, 0, -30.0]), np.array([100, 0, 60, 180, -45.0])
+    traj = plan_trajectory(start, goal, wall_city, n_steps=30, turn_steps=10)
+    assert traj.method == "linear"
+    assert any("QP failed" in w for w in traj.warnings)
+    assert traj.poses.shape == (30, 5)
+    assert_never_inside(wall_city, traj.poses, traj.path_m)
+    np.testing.assert_allclose(traj.poses[19, :3], goal[:3])
+
+
+def test_fallback_when_the_polynomial_collides(wall_city, monkeypatch):
+    import activescout.planning.trajectory as trajectory
+
+    real = trajectory._evaluate
+
+    def bulging(traj, t):  # pretend the polynomial swings into the wall
+        xyz, yaw = real(traj, t)
+        if len(t) > 100:
+            xyz = xyz.copy()
+            xyz[len(t) // 2] = [0.0, 0.0, 50.0]
+        return xyz, yaw
+
+    monkeypatch.setattr(trajectory, "_evaluate", bulging)
+    start, goal = np.array([-100, 0, 60, 0, -30.0]), np.array([100, 0, 60, 180, -45.0])
+    traj = plan_trajectory(start, goal, wall_city, n_steps=30, turn_steps=10)
+    assert traj.method == "linear"
+    assert any("leaves free space" in w for w in traj.warnings)
+    assert_never_inside(wall_city, traj.poses, traj.path_m)
+
+
+def test_hover_and_bad_goal(wall_city):
+    pose = np.array([-100, 0, 60, 10, -30.0])
+    traj = plan_trajectory(pose, pose, wall_city, n_steps=10, turn_steps=4)
+    assert traj.method == "hover" and traj.poses.shape == (10, 5)
+    np.testing.assert_allclose(traj.poses[:, :3], np.tile(pose[:3], (10, 1)))
+    inside = np.array([0, 0, 50, 0, -30.0])
+    traj = plan_trajectory(pose, inside, wall_city, n_steps=10, turn_steps=4)
+    assert any("not in free space" in w for w in traj.warnings)
+    assert wall_city.is_free(traj.poses[:, :3]).all()
+    with pytest.raises(ValueError, match="turn_steps"):
+        plan_trajectory(pose, pose, wall_city, n_steps=5, turn_steps=5)
+
+
+def test_free_path_is_free(wall_city):
+    path = free_path(np.array([-100.0, 0, 60]), np.array([100.0, 10, 40]), wall_city)
+    assert path is not None and len(path) >= 3
+    assert segments_free(wall_city, path[:-1], path[1:]).all()
