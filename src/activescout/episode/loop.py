@@ -120,22 +120,21 @@ class Episode:
             self.belief.observe(rgb, depth_m, pose)
         errors_m = tracking_errors_m(true_m[:, :2], estimates_m)
         state.errors_m.append(errors_m)
-        with timer("recording"):
-            self.recorder.control_step(
-                step=state.step,
-                planning_step=state.planning_step,
-                pose=pose,
-                rgb=rgb,
-                depth_m=depth_m,
-                true_m=true_m,
-                estimates_m=estimates_m,
-                errors_m=errors_m,
-                detections=detections,
-                visible=visible,
-                tracker=self.tracker,
-                seen_fraction=float(self.seen.mask[self.city.grid.free].mean()),
-                timings=timer.seconds,
-            )
+        self.recorder.control_step(
+            step=state.step,
+            planning_step=state.planning_step,
+            pose=pose,
+            rgb=rgb,
+            depth_m=depth_m,
+            true_m=true_m,
+            estimates_m=estimates_m,
+            errors_m=errors_m,
+            detections=detections,
+            visible=visible,
+            tracker=self.tracker,
+            seen_fraction=float(self.seen.mask[self.city.grid.free].mean()),
+            timings=timer.seconds,
+        )
         state.step += 1
         if self.progress:
             self.progress(state.step, cfg.total_steps, float(errors_m.mean()))

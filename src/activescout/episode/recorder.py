@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from activescout.camera import POSE_FIELDS
@@ -57,6 +59,7 @@ class EpisodeRecorder:
         seen_fraction,
         timings,
     ) -> None:
+        t0 = time.perf_counter()
         if self.record_images:
             self.log.camera(step, pose, rgb, depth_m)
         else:
@@ -69,6 +72,7 @@ class EpisodeRecorder:
         seen = self.grid.points_at(0.5)[np.asarray(visible, dtype=bool)]
         self.log.points("/tracking/visible_cells", step, seen)
         self.log.end_step()
+        timings = {**timings, "recording": time.perf_counter() - t0}
         self.metrics.write(
             self._row(
                 step,

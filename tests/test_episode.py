@@ -1,0 +1,102 @@
+import json
+from collections import Counter
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from activescout.episode.runner import run_episode
+from activescout.errors import UserError
+from activescout.recording.mcap_log import read_log
+
+
+def test_short_episode_writes_every_channel_per_step(tmp_path, small_city, tiny_config):
+    summary = run_episode(tiny_config, tmp_path / "run", city=small_city)
+    steps = tiny_config.total_steps
+    assert summary["status"] == "complete" and summary["steps"] == steps
+    messages, complete = read_log(tmp_path / "run" / "episode.mcap")
+    assert complete
+    counts = Counter(topic for topic, *_ in messages)
+    for topic in (
+        "/scout/camera/rgb",
+        "/scout/camera/depth",
+        "/scout/camera/calibration",
+        "/tf",
+        "/scout/pose",
+        "/targets/true",
+        "/targets/estimate",
+        "/tracking/filters",
+        "/tracking/visible_cells",
+    ):
+        assert counts[topic] == steps, topic
+    for topic in ("/planner/candidates", "/planner/goal", "/planner/trajectory"):
+        assert counts[topic] == tiny_config.planning_steps, topic
+    metrics = pd.read_csv(tmp_path / "run" / "metrics.csv")
+    assert len(metrics) == steps
+    assert (metrics["phase"] == "survey").sum() == tiny_config.survey_images
+    planning = pd.read_csv(tmp_path / "run" / "planning.csv")
+    assert len(planning) == tiny_config.planning_steps * tiny_config.candidates
+    assert planning.groupby("planning_step")["chosen"].sum().eq(1).all()
+    config = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert config["config"]["seed"] == tiny_config.seed and config["depth"]["kind"] == "z-depth"
+    errors = metrics[[f"error_m_{i}" for i in range(tiny_config.targets)]].to_numpy()
+    assert summary["te_mean_m"] == pytest.approx(errors.mean(axis=0).mean())
+
+
+def test_same_seed_same_tables_other_seed_differs(tmp_path, small_city, tiny_config):
+    tables = []
+    for name, seed in (("a", 5), ("b", 5), ("c", 6)):
+        run_episode(tiny_config.override(seed=seed), tmp_path / name, city=small_city)
+        table = pd.read_csv(tmp_path / name / "metrics.csv")
+        tables.append(table.drop(columns=[c for c in table.columns if c.startswith("time_")]))
+    pd.testing.assert_frame_equal(tables[0], tables[1])
+    assert not tables[0].equals(tables[2])
+
+
+def test_scout_never_flies_inside_buildings(tmp_path, small_city, tiny_config):
+    run_episode(tiny_config.override(planning_steps=5), tmp_path / "run", city=small_city)
+    metrics = pd.read_csv(tmp_path / "run" / "metrics.csv")
+    positions = metrics[["x_m", "y_m", "z_m"]].to_numpy()
+    assert not small_city.inside_building(positions).any()
+
+
+def test_interrupt_leaves_a_readable_recording_of_completed_steps(
+    tmp_path, small_city, tiny_config
+):
+    def stop_at_12(step, total, te):
+        if step == 12:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_episode(tiny_config, tmp_path / "run", city=small_city, progress=stop_at_12)
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["status"] == "interrupted" and summary["steps"] == 12
+    messages, complete = read_log(tmp_path / "run" / "episode.mcap")
+    assert complete  # closed properly on the way out
+    assert Counter(t for t, *_ in messages)["/scout/camera/rgb"] == 12
+    assert len(pd.read_csv(tmp_path / "run" / "metrics.csv")) == 12
+
+
+def test_existing_run_folder_is_refused_unless_forced(tmp_path, small_city, tiny_config):
+    folder = tmp_path / "run"
+    folder.mkdir()
+    (folder / "keep.txt").write_text("mine")
+    with pytest.raises(UserError, match="exists already"):
+        run_episode(tiny_config, folder, city=small_city)
+    assert (folder / "keep.txt").exists()
+    run_episode(tiny_config.override(planning_steps=1), folder, force=True, city=small_city)
+    assert not (folder / "keep.txt").exists()
+
+
+def test_unknown_map_names_the_available_ones_and_writes_nothing(tmp_path, tiny_config):
+    with pytest.raises(UserError, match="unknown map 'atlantis'.*philly_cc"):
+        run_episode(tiny_config.override(map="atlantis"), tmp_path / "run")
+    assert not (tmp_path / "run").exists()
+
+
+def test_tracking_improves_on_stationary_targets(tmp_path, small_city, tiny_config):
+    config = tiny_config.override(target_policy="stationary", planning_steps=4)
+    run_episode(config, tmp_path / "run", city=small_city)
+    metrics = pd.read_csv(tmp_path / "run" / "metrics.csv")
+    errors = metrics[[f"error_m_{i}" for i in range(config.targets)]].to_numpy()
+    assert np.median(errors[-1]) < 0.5 * np.median(errors[0])
