@@ -8,6 +8,7 @@ import typer
 
 MODULES = [
     "cli.maps_cmd",
+    "cli.fetch_map",
     "cli.run",
 ]
 

@@ -17,6 +17,7 @@ under :data:`MIN_AREA_M2` (zero-area rings, slivers) are dropped.
 from __future__ import annotations
 
 import gzip
+import tempfile
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,6 +37,7 @@ MIN_AREA_M2 = 2.0  # smaller footprints are mapping slivers, not buildings
 REPEATED_POINT_M = 0.05  # nodes closer than this are one node
 PART_INSIDE = 0.5  # a part belongs to an outline when this share of its area lies inside
 REMAINDER_KEEP = 0.25  # keep the uncovered rest of an outline when it is this share of it
+NEGATIVE_ID_BASE = 10**15  # new objects (negative ids) are renumbered from here
 HEIGHT_KEYS = ("height", "building:height", "min_height", "building:levels", "roof:levels",
                "building:min_level")
 
@@ -108,21 +110,39 @@ def _roles(tags: osmium.osm.TagList) -> tuple[bool, bool]:
     return tags.get("building", "no") != "no", tags.get("building:part", "no") != "no"
 
 
+class _NeedsSorting(Exception):
+    """The area assembler needs objects sorted by type and id, with positive ids."""
+
+
 def _read_elements(path: Path, counts: Counter) -> list[_Element]:
     fmt = sniff_format(path)
+    try:
+        return _assemble(osmium.io.File(str(path), fmt), counts, path)
+    except _NeedsSorting:
+        # files saved by editors (JOSM) come unsorted and with negative ids for new objects
+        with tempfile.TemporaryDirectory(prefix="activescout-osm-") as tmp:
+            sorted_path = _sorted_copy(path, fmt, Path(tmp) / "sorted.osm.pbf")
+            counts.clear()
+            counts["input_resorted"] = 1
+            return _assemble(osmium.io.File(str(sorted_path), "pbf"), counts, path)
+
+
+def _assemble(source: osmium.io.File, counts: Counter, path: Path) -> list[_Element]:
     elements: dict[str, _Element] = {}
     areas: dict[str, object] = {}
     wkb = osmium.geom.WKBFactory()
     try:
-        for obj in osmium.FileProcessor(osmium.io.File(str(path), fmt)).with_areas():
+        for obj in osmium.FileProcessor(source).with_areas():
             if obj.is_area():
-                key = ("w" if obj.from_way() else "r") + str(obj.orig_id())
+                key = ("w" if obj.from_way() else "r") + str(_original_id(obj.orig_id()))
                 if any(_roles(obj.tags)):
                     try:
                         areas[key] = shapely.from_wkb(wkb.create_multipolygon(obj))
                     except RuntimeError:
                         counts["areas_invalid"] += 1  # rebuilt below from the way's nodes
                 continue
+            if obj.id < 0:
+                raise _NeedsSorting
             if obj.is_node():
                 counts["osm_building_nodes_skipped"] += "building" in obj.tags
                 continue
@@ -130,7 +150,7 @@ def _read_elements(path: Path, counts: Counter) -> list[_Element]:
             if not (outline or part):
                 continue
             counts["osm_buildings" if outline else "osm_building_parts"] += 1
-            key = f"{obj.type_str()}{obj.id}"
+            key = f"{obj.type_str()}{_original_id(obj.id)}"
             if obj.is_way():
                 ring = _closed_ring(obj, counts)
                 if ring is not None:
@@ -140,12 +160,50 @@ def _read_elements(path: Path, counts: Counter) -> list[_Element]:
             else:
                 counts["skipped_relations"] += 1
     except RuntimeError as exc:
+        if "out of order" in str(exc):
+            raise _NeedsSorting from exc
         raise UserError(f"cannot read OSM data from {path}: {exc}; the file is truncated or "
                         f"corrupt, download it again") from exc
     for key, geometry in areas.items():
         if key in elements:
             elements[key].geometry = geometry
     return list(elements.values())
+
+
+def _original_id(osm_id: int) -> int:
+    return NEGATIVE_ID_BASE - osm_id if osm_id > NEGATIVE_ID_BASE else osm_id
+
+
+def _sorted_copy(path: Path, fmt: str, out: Path) -> Path:
+    """Rewrite an extract sorted by type and id, negative ids renumbered above every real
+    one (libosmium's location index and area assembler need both)."""
+
+    def renumber(i: int) -> int:
+        return i if i > 0 else NEGATIVE_ID_BASE - i
+
+    objects: dict[str, list] = {"n": [], "w": [], "r": []}
+    try:
+        for o in osmium.FileProcessor(osmium.io.File(str(path), fmt)):
+            tags = dict(o.tags)
+            if o.is_node():
+                objects["n"].append(osmium.osm.mutable.Node(
+                    id=renumber(o.id), location=(o.location.lon, o.location.lat), tags=tags))
+            elif o.is_way():
+                objects["w"].append(osmium.osm.mutable.Way(
+                    id=renumber(o.id), nodes=[renumber(n.ref) for n in o.nodes], tags=tags))
+            elif o.is_relation():
+                members = [(m.type, renumber(m.ref), m.role) for m in o.members]
+                objects["r"].append(osmium.osm.mutable.Relation(id=renumber(o.id),
+                                                                members=members, tags=tags))
+    except RuntimeError as exc:
+        raise UserError(f"cannot read OSM data from {path}: {exc}; the file is truncated or "
+                        f"corrupt, download it again") from exc
+    with osmium.SimpleWriter(str(out)) as writer:
+        for kind, add in (("n", writer.add_node), ("w", writer.add_way),
+                          ("r", writer.add_relation)):
+            for o in sorted(objects[kind], key=lambda o: o.id):
+                add(o)
+    return out
 
 
 def _closed_ring(way: osmium.osm.Way, counts: Counter) -> list[tuple[float, float]] | None:
@@ -240,11 +298,13 @@ def _repair(geoms: np.ndarray, counts: Counter) -> tuple[list[Polygon], list[int
     geoms[invalid] = shapely.make_valid(geoms[invalid])
     polygons, owner = [], []
     for i, g in enumerate(geoms):
-        pieces = [p for p in _polygons(g) if p.area >= MIN_AREA_M2]
-        counts["dropped_small_pieces"] += len(_polygons(g)) - len(pieces)
-        counts["multipolygon_extra_pieces"] += max(0, len(pieces) - 1)
+        every = _polygons(g)
+        pieces = [p for p in every if p.area >= MIN_AREA_M2]
         if not pieces:
             counts["skipped_zero_area"] += 1
+            continue
+        counts["dropped_small_pieces"] += len(every) - len(pieces)
+        counts["multipolygon_extra_pieces"] += len(pieces) - 1
         polygons += [_drop_small_holes(p) for p in pieces]
         owner += [i] * len(pieces)
     return polygons, owner
