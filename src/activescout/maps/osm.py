@@ -34,6 +34,7 @@ from activescout.maps.heights import HeightInfo, building_height
 from activescout.maps.projection import LocalProjection
 
 MIN_AREA_M2 = 2.0  # smaller footprints are mapping slivers, not buildings
+MIN_WIDTH_M = 1.0  # narrower leftovers of an outline around its parts are slivers
 REPEATED_POINT_M = 0.05  # nodes closer than this are one node
 PART_INSIDE = 0.5  # a part belongs to an outline when this share of its area lies inside
 REMAINDER_KEEP = 0.25  # keep the uncovered rest of an outline when it is this share of it
@@ -275,10 +276,16 @@ def _buildings_in_metres(elements: list[_Element], projection: LocalProjection,
     names = {e.osm_id: e.tags["name"] for e in elements if "name" in e.tags}
     buildings = []
     for k in np.flatnonzero(keep):
-        footprint = remainders.get(int(k), polygons[k])
-        for piece in _polygons(footprint):
-            if piece.area >= MIN_AREA_M2:
-                buildings.append(_building(piece, elements[owner[k]].osm_id, heights[owner[k]]))
+        if int(k) not in remainders:
+            buildings.append(_building(polygons[k], elements[owner[k]].osm_id, heights[owner[k]]))
+            continue
+        every = _polygons(remainders[int(k)])
+        # parts drawn a little inside the outline leave thin strips: not buildings
+        pieces = [p for p in every if p.area >= MIN_AREA_M2
+                  and 2.0 * p.area / p.length >= MIN_WIDTH_M]
+        counts["remainder_slivers_dropped"] += len(every) - len(pieces)
+        counts["remainder_extra_pieces"] += len(pieces) - 1  # parts may cut it in several
+        buildings += [_building(p, elements[owner[k]].osm_id, heights[owner[k]]) for p in pieces]
     _inherit_names(buildings, polygons, owner, is_outline, elements, names)
     return buildings, names
 

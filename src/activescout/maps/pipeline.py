@@ -38,7 +38,8 @@ from activescout.maps.store import bundled_scenes, maps_dir
 OVERPASS_ENV = "ACTIVESCOUT_OVERPASS_URL"
 DEFAULT_OVERPASS_URL = "https://overpass-api.de/api/interpreter"
 MAX_AREA_KM2 = 25.0
-OVERPASS_TIMEOUT_S = 180  # what the query asks the server for; the client waits a bit longer
+OVERPASS_TIMEOUT_S = 180  # what the query asks the server for
+CLIENT_GRACE_S = 30.0  # the client waits this much longer than the server's own limit
 RAW_FILE, PREVIEW_FILE = "source.osm", "preview.png"
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 
@@ -210,10 +211,10 @@ def check_bbox(south: float, west: float, north: float, east: float,
 def overpass_query(south: float, west: float, north: float, east: float,
                    timeout_s: float = OVERPASS_TIMEOUT_S) -> str:
     """Building ways and relations (outlines and parts) in the box, with their members
-    and nodes, as OSM XML."""
+    and nodes, as OSM XML. ``timeout:`` is at least 1 s (Overpass rejects 0)."""
     box = f"{south},{west},{north},{east}"
     return (
-        f"[out:xml][timeout:{int(timeout_s)}];\n"
+        f"[out:xml][timeout:{max(1, int(timeout_s))}];\n"
         f'(way["building"]({box});relation["building"]({box});'
         f'way["building:part"]({box});relation["building:part"]({box}););\n'
         "(._;>;);\nout body;\n"
@@ -227,7 +228,7 @@ def download_overpass(bbox_swne: tuple[float, float, float, float], url: str, de
     query = overpass_query(*bbox_swne, timeout_s=timeout_s)
     hint = f"retry later or use another server with --overpass-url / ${OVERPASS_ENV}"
     try:
-        with requests.post(url, data={"data": query}, timeout=(10.0, timeout_s + 30.0),
+        with requests.post(url, data={"data": query}, timeout=(10.0, timeout_s + CLIENT_GRACE_S),
                            stream=True, headers={"User-Agent": f"activescout/{__version__}"}
                            ) as response:
             if response.status_code == 429:
@@ -240,7 +241,8 @@ def download_overpass(bbox_swne: tuple[float, float, float, float], url: str, de
                 for chunk in response.iter_content(1 << 16):
                     f.write(chunk)
     except requests.Timeout as exc:
-        raise UserError(f"Overpass server {url} did not answer within {timeout_s + 30:.0f} s; "
+        raise UserError(f"Overpass server {url} did not answer within "
+                        f"{timeout_s + CLIENT_GRACE_S:.0f} s; "
                         f"try a smaller --bbox, or {hint}") from exc
     except requests.ConnectionError as exc:
         raise UserError(f"cannot reach the Overpass server {url} ({_reason(exc)}); check the "
