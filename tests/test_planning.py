@@ -238,3 +238,25 @@ def test_free_path_is_free(wall_city):
     path = free_path(np.array([-100.0, 0, 60]), np.array([100.0, 10, 40]), wall_city)
     assert path is not None and len(path) >= 3
     assert segments_free(wall_city, path[:-1], path[1:]).all()
+
+
+@pytest.fixture(scope="module")
+def philly():
+    from activescout.maps import load_city
+
+    return load_city("philly_cc")
+
+
+def test_trajectories_never_enter_buildings_on_a_bundled_map(philly):
+    scene = philly.scene
+    rng = np.random.default_rng(88)
+    poses = sample_candidates(rng, philly, (scene.grid_x_m, scene.grid_y_m),
+                              scene.waypoint_altitude_m, n_waypoints=9, n_particles=1)[:, 0]
+    around = 0
+    for start, goal in zip(poses[:-1], poses[1:], strict=True):
+        traj = plan_trajectory(start, goal, philly, n_steps=30, turn_steps=10, rng=rng)
+        assert traj.poses.shape == (30, 5)
+        assert_never_inside(philly, traj.poses, traj.path_m)
+        np.testing.assert_allclose(traj.poses[19, :3], goal[:3], atol=1e-6)
+        around += len(traj.path_m) > 2
+    assert around >= 1  # some pairs need a detour

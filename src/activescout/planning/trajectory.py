@@ -37,6 +37,9 @@ from activescout.planning.candidates import FreeSpace
 #: Spacing (metres) of the samples that check a segment against free space; finer
 #: than the 2 m height raster of ``CityMap``.
 SEGMENT_STEP_M = 1.0
+#: Min-snap attempts: the path is cut into about this many pieces of similar length
+#: (a straight path stays one piece); a later attempt runs when the earlier one fails.
+MINSNAP_PIECES = (12, 24)
 
 
 @dataclass
@@ -65,7 +68,7 @@ def plan_trajectory(
     turn_steps: int = 10,
     rng: np.random.Generator | None = None,
     pitch_wobble_deg: float = 5.0,
-    clearance_m: float = 3.0,
+    clearance_m: float = 8.0,
     max_lattice_nodes: int = 3000,
 ) -> Trajectory:
     """Poses (n_steps, 5) from ``start_pose`` (5,) to ``goal_pose`` (5,), ending with a
@@ -109,6 +112,7 @@ def plan_trajectory(
         else:
             warnings.append(f"min-snap fallback to the linear path: {why}")
             xyz, method = _polyline_at(path, _travel_fraction(n_travel)), "linear"
+            xyz = _snap_to_free(xyz, path, free_space, warnings)
 
     travel = np.column_stack([xyz, _wrap_deg(yaw_deg), pitch_deg])
     turn = _yaw_turn(goal_pose, turn_steps, pitch_wobble_deg, rng)
@@ -119,7 +123,7 @@ def plan_trajectory(
 
 
 def free_path(start_m: np.ndarray, goal_m: np.ndarray, free_space: FreeSpace,
-              clearance_m: float = 3.0, max_nodes: int = 3000,
+              clearance_m: float = 8.0, max_nodes: int = 3000,
               attempts: int = 3) -> np.ndarray | None:
     """(k, 3) a short collision-free polyline from start to goal, or None.
 
@@ -152,13 +156,28 @@ def segments_free(free_space: FreeSpace, a_m: np.ndarray, b_m: np.ndarray,
     out = np.empty(len(a_m), dtype=bool)
     for i in range(0, len(a_m), batch):
         a, b = a_m[i : i + batch], b_m[i : i + batch]
-        longest = float(np.linalg.norm(b - a, axis=-1).max(initial=0.0))
-        t = np.linspace(0.0, 1.0, max(2, int(np.ceil(longest / step_m)) + 1))
-        if skip_start:
-            t = t[1:]
-        samples = a[:, None] + t[None, :, None] * (b - a)[:, None]
-        out[i : i + batch] = free_with_clearance(free_space, samples, clearance_m).all(axis=1)
+        # Samples at fixed arc lengths 0, step, 2 step, ..., end, from the endpoint that
+        # comes first in (x, y, z) order: a segment gets the same samples whichever way
+        # round and in whichever batch it is checked.
+        flip = _lex_less(b, a)
+        lo = np.where(flip[:, None], b, a)
+        hi = np.where(flip[:, None], a, b)
+        length = np.linalg.norm(hi - lo, axis=-1)
+        k = np.arange(int(np.ceil(length.max(initial=0.0) / step_m)) + 1)
+        arc = np.minimum(k[None] * step_m, length[:, None])  # (E, n)
+        t = np.divide(arc, length[:, None], out=np.ones_like(arc), where=length[:, None] > 0)
+        samples = lo[:, None] + t[..., None] * (hi - lo)[:, None]
+        free = free_with_clearance(free_space, samples, clearance_m)
+        if skip_start:  # ignore the samples that are the start point a
+            free |= np.where(flip[:, None], arc >= length[:, None], arc <= 0)
+        out[i : i + batch] = free.all(axis=1)
     return out
+
+
+def _lex_less(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """(E,) True where point p (E, 3) comes before q in (x, y, z) order."""
+    less, equal = p < q, p == q
+    return less[:, 0] | (equal[:, 0] & (less[:, 1] | (equal[:, 1] & less[:, 2])))
 
 
 def free_with_clearance(free_space: FreeSpace, points_m: np.ndarray,
@@ -256,17 +275,21 @@ def _minsnap_positions(path: np.ndarray, yaw_start_deg: float, yaw_goal_deg: flo
     """(n_travel, 3) positions and (n_travel,) yaw in degrees from rotorpy MinSnap
     through ``path``, or (None, None, reason)."""
     reason = ""
-    for attempt in range(2):
-        # The second attempt adds midpoints, which pulls the polynomial towards the path.
-        points = path if attempt == 0 else _densify(path)
+    for pieces in MINSNAP_PIECES:
+        # Cutting the path into pieces of similar length keeps the QP well conditioned
+        # (rotorpy's QP often fails on a 900 m segment next to a 40 m one) and pins the
+        # polynomial to the straight runs, so it bulges less around the corners.
+        points = _split(path, pieces)
         try:
             traj, total_s = _solve_minsnap(points, yaw_start_deg, yaw_goal_deg, n_travel)
         except Exception as exc:  # the QP or rotorpy's bookkeeping failed
-            return None, None, f"QP failed ({type(exc).__name__}: {exc})"
+            reason = f"QP failed ({type(exc).__name__}: {exc})"
+            continue
         dense_t = np.linspace(0.0, total_s, max(8 * n_travel, int(_path_length(path)) + 1))
         dense_xyz, _ = _evaluate(traj, dense_t)
         if not np.all(np.isfinite(dense_xyz)):
-            return None, None, "QP returned a non-finite trajectory"
+            reason = "QP returned a non-finite trajectory"
+            continue
         if np.all(free_space.is_free(dense_xyz)):
             t = total_s * _travel_fraction(n_travel)
             xyz, yaw_rad = _evaluate(traj, t)
@@ -320,6 +343,19 @@ def _yaw_turn(goal_pose: np.ndarray, turn_steps: int, wobble_deg: float,
     return np.column_stack([np.repeat(goal_pose[None, :3], turn_steps, 0), yaw, pitch])
 
 
+def _snap_to_free(xyz: np.ndarray, path: np.ndarray, free_space: FreeSpace,
+                  warnings: list[str]) -> np.ndarray:
+    """Points of the linear path lie on segments checked free at 1 m spacing; one that
+    still grazes a building between those samples moves to the nearest path vertex."""
+    bad = ~np.asarray(free_space.is_free(xyz), dtype=bool)
+    if bad.any():
+        nearest = np.linalg.norm(xyz[bad, None] - path[None], axis=-1).argmin(axis=1)
+        xyz = xyz.copy()
+        xyz[bad] = path[nearest]
+        warnings.append(f"{int(bad.sum())} linear-path poses grazed a building; moved to the path")
+    return xyz
+
+
 def _travel_fraction(n_travel: int) -> np.ndarray:
     """(n_travel,) fractions 1/n ... 1 of the way: the poses after the start."""
     return np.arange(1, n_travel + 1) / n_travel
@@ -332,11 +368,16 @@ def _polyline_at(path: np.ndarray, fraction: np.ndarray) -> np.ndarray:
     return np.column_stack([np.interp(s, cum, path[:, i]) for i in range(3)])
 
 
-def _densify(path: np.ndarray) -> np.ndarray:
-    mids = 0.5 * (path[1:] + path[:-1])
-    out = np.empty((2 * len(path) - 1, 3))
-    out[0::2], out[1::2] = path, mids
-    return out
+def _split(path: np.ndarray, pieces: int) -> np.ndarray:
+    """The polyline with every segment cut into pieces of about ``length / pieces``; a
+    two-point path (a straight line, where min-snap cannot bulge) is left whole."""
+    if len(path) <= 2:
+        return path
+    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    n = np.maximum(1, np.ceil(seg / (seg.sum() / pieces)).astype(int))
+    parts = [a + (b - a) * (np.arange(k)[:, None] / k) for a, b, k in zip(path[:-1], path[1:], n,
+                                                                          strict=True)]
+    return np.vstack([*parts, path[-1:]])
 
 
 def _path_length(path: np.ndarray) -> float:
