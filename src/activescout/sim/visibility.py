@@ -1,0 +1,44 @@
+"""Which points a view sees: project, keep those in the image, compare with a depth image.
+
+A point is visible from a pose when it projects inside the image, in front of the
+camera, and its z-depth is at most the rendered occluder depth at its pixel plus a
+tolerance; a pixel with no surface (:data:`SKY_DEPTH_M`) hides nothing. The depth is
+sampled at the pixel the point falls in (nearest pixel centre), so errors are confined
+to points within half a pixel of an occluder's silhouette.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from activescout.camera import SKY_DEPTH_M, Intrinsics, project_points
+
+#: Default slack of the depth comparison (metres): absorbs depth-buffer quantisation and
+#: the depth change of a wall across one pixel.
+DEFAULT_TOLERANCE_M = 1.0
+
+
+def in_view(points_m: np.ndarray, pose: np.ndarray, intrinsics: Intrinsics
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """For one pose: ``(mask, row, col, zdepth_m)``; mask is (P,) over points, and row,
+    col, zdepth_m are given for the masked points only."""
+    u, v, z = project_points(points_m, pose, intrinsics)
+    with np.errstate(invalid="ignore"):
+        mask = (z > 0) & (u >= 0) & (u < intrinsics.width_px) & (v >= 0)
+        mask &= v < intrinsics.height_px
+    return mask, v[mask].astype(np.intp), u[mask].astype(np.intp), z[mask]
+
+
+def visible_in_depth(depth_m: np.ndarray, pose: np.ndarray, intrinsics: Intrinsics,
+                     points_m: np.ndarray, tolerance_m: float = DEFAULT_TOLERANCE_M
+                     ) -> np.ndarray:
+    """(P,) bool: points (P, 3) seen in the (H, W) z-depth image ``depth_m`` of ``pose``."""
+    if depth_m.shape != (intrinsics.height_px, intrinsics.width_px):
+        raise ValueError(f"depth image {depth_m.shape} does not match intrinsics "
+                         f"{intrinsics.height_px} x {intrinsics.width_px}")
+    mask, row, col, z = in_view(points_m, pose, intrinsics)
+    surface = depth_m[row, col]
+    seen = (surface == SKY_DEPTH_M) | (z <= surface + tolerance_m)
+    visible = np.zeros(len(points_m), dtype=bool)
+    visible[np.flatnonzero(mask)[seen]] = True
+    return visible

@@ -1,0 +1,240 @@
+"""`World`: a `CityMap` and its targets in one headless pyrender scene.
+
+Everything the scout perceives goes through here: RGB-D renders, target detections
+(exact per-target pixel masks from a segmentation pass, which includes the depth test
+against the city), and the filter cells a view sees (low-resolution occluder depth
+renders compared with the projected cell centres). Poses follow :mod:`activescout.camera`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from activescout.camera import (
+    SKY_DEPTH_M,
+    Intrinsics,
+    pose_to_matrix,
+    validate_pose,
+    world_rays,
+    yaw_turn,
+)
+from activescout.errors import UserError
+from activescout.maps.city import CityMap
+from activescout.sim.headless import pyrender, shared_renderer
+from activescout.sim.shading import Sun, split_ground, sun_shaded, target_box
+from activescout.sim.visibility import DEFAULT_TOLERANCE_M, visible_in_depth
+
+#: Sky colour of RGB renders (RGBA, 0-1).
+SKY_RGBA = (0.62, 0.75, 0.90, 1.0)
+#: Side of the default low-resolution visibility render (px); 64 px keeps the yaw-turn
+#: union of 100 candidates under 3 s and agrees with per-cell ray casts on >98 % of cells.
+VISIBILITY_PX = 64
+ZNEAR_M = 0.5
+_FLAGS_RGB = pyrender.RenderFlags.FLAT  # lighting is baked into the vertex colours
+# SEG disables multisampling, so every depth sample lies at its pixel centre, matching
+# camera.project_points / world_rays exactly.
+_FLAGS_SEG = pyrender.RenderFlags.SEG
+
+
+class InvalidPoseError(UserError, ValueError):
+    """A pose the scout cannot have: NaN, below ground, inside a building."""
+
+
+@dataclass(frozen=True)
+class Detection:
+    """One detected target: its index, its 3-D position recovered from the depth image
+    (mean of its back-projected pixels: a point on the visible faces, so biased towards
+    the camera by at most half the box size), and how many pixels it covered."""
+
+    target_index: int
+    position_m: np.ndarray
+    pixels: int
+
+
+class World:
+    """The city mesh and the targets (coloured boxes) in one pyrender scene."""
+
+    def __init__(self, city: CityMap, intrinsics: Intrinsics = Intrinsics(),
+                 visibility_px: int = VISIBILITY_PX, sun: Sun = Sun()):
+        self.city = city
+        self.intrinsics = intrinsics
+        aspect = intrinsics.height_px / intrinsics.width_px
+        #: Default intrinsics of visibility renders: same FOV, low resolution.
+        self.visibility_intrinsics = intrinsics.scaled(
+            visibility_px, max(1, round(visibility_px * aspect)))
+        self.sun = sun
+        shared_renderer(intrinsics.width_px, intrinsics.height_px)  # fail early if no GL
+        self.scene = pyrender.Scene(bg_color=SKY_RGBA, ambient_light=(1.0, 1.0, 1.0))
+        buildings, ground = split_ground(city.mesh)
+        self._buildings = self.scene.add(_mesh(sun_shaded(buildings, sun)), name="buildings")
+        self._ground = self.scene.add(_mesh(sun_shaded(ground, sun)), name="ground")
+        extent_m = float(np.linalg.norm(np.ptp(city.mesh.bounds, axis=0)))
+        self._camera = pyrender.IntrinsicsCamera(1.0, 1.0, 0.0, 0.0, znear=ZNEAR_M,
+                                                 zfar=2.0 * extent_m + 2000.0)
+        self._camera_node = self.scene.add(self._camera, pose=np.eye(4), name="camera")
+        self._target_nodes: list[pyrender.Node] = []
+        self.targets_m = np.zeros((0, 3))
+        #: Filter cell centres lifted to the targets' altitude: what visibility is about.
+        self.cell_points_m = city.grid.points_at(city.scene.target_altitude_m)
+
+    # --- targets ---------------------------------------------------------------------
+
+    def set_targets(self, positions_m: np.ndarray) -> None:
+        """Place target boxes (side ``scene.target_size_m``) centred at ``positions_m``
+        (m, 3); target i keeps colour ``TARGET_COLOURS[i]``."""
+        positions_m = np.asarray(positions_m, dtype=np.float64).reshape(-1, 3)
+        if not np.all(np.isfinite(positions_m)):
+            raise ValueError("target positions contain NaN or infinity")
+        size_m = self.city.scene.target_size_m
+        while len(self._target_nodes) < len(positions_m):
+            index = len(self._target_nodes)
+            node = self.scene.add(_mesh(target_box(size_m, index, self.sun)),
+                                  name=f"target{index}")
+            self._target_nodes.append(node)
+        for index, node in enumerate(self._target_nodes):
+            shown = index < len(positions_m)
+            node.mesh.is_visible = shown
+            if shown:
+                pose = np.eye(4)
+                pose[:3, 3] = positions_m[index]
+                self.scene.set_pose(node, pose)
+        self.targets_m = positions_m.copy()
+
+    # --- rendering ---------------------------------------------------------------------
+
+    def render(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """RGB (H, W, 3) uint8 and z-depth (H, W) float32 metres (SKY_DEPTH_M where no
+        surface), targets included, at :attr:`intrinsics`."""
+        pose = self.check_poses(pose).reshape(5)
+        renderer = self._aim(pose, self.intrinsics)
+        rgb, depth_m = renderer.render(self.scene, _FLAGS_RGB)
+        return np.ascontiguousarray(rgb), np.ascontiguousarray(depth_m)
+
+    def render_depth(self, poses: np.ndarray, intrinsics: Intrinsics | None = None
+                     ) -> np.ndarray:
+        """z-depth (..., h, w) float32 of buildings and ground only (no targets)."""
+        poses = self.check_poses(poses)
+        intrinsics = intrinsics or self.intrinsics
+        flat = poses.reshape(-1, 5)
+        out = np.empty((len(flat), intrinsics.height_px, intrinsics.width_px), np.float32)
+        for i, pose in enumerate(flat):  # one GL draw per view
+            out[i] = self._depth(pose, intrinsics, {self._buildings: 0, self._ground: 0})
+        return out.reshape(poses.shape[:-1] + out.shape[1:])
+
+    # --- perception --------------------------------------------------------------------
+
+    def detect(self, pose: np.ndarray, rng: np.random.Generator, detect_prob: float = 0.95,
+               min_pixels: int = 4) -> list[Detection]:
+        """Targets seen from ``pose``: at least ``min_pixels`` of a target's pixels survive
+        the depth test (segmentation pass), then a Bernoulli(``detect_prob``) draw. One
+        uniform is drawn per target every call, so the stream does not depend on what
+        is in view."""
+        if not 0.0 <= detect_prob <= 1.0:
+            raise ValueError(f"detect_prob must be in [0, 1], got {detect_prob}")
+        pose = self.check_poses(pose).reshape(5)
+        n_targets = len(self.targets_m)
+        if n_targets == 0:
+            return []
+        seg_map = {self._buildings: 0, self._ground: 0}
+        seg_map.update({node: _seg_colour(i)
+                        for i, node in enumerate(self._target_nodes[:n_targets])})
+        renderer = self._aim(pose, self.intrinsics)
+        seg, depth_m = renderer.render(self.scene, _FLAGS_SEG, seg_map)
+        ids = seg[..., 0].astype(np.int64) + 256 * seg[..., 1].astype(np.int64) - 1
+        hit = ids >= 0
+        pixel_ids = ids[hit]
+        counts = np.bincount(pixel_ids, minlength=n_targets)
+        origins, directions = world_rays(pose, self.intrinsics)
+        points = origins[hit] + depth_m[hit][:, None] * directions[hit]
+        sums = np.stack([np.bincount(pixel_ids, points[:, k], n_targets) for k in range(3)], 1)
+        draws = rng.random(n_targets) < detect_prob
+        detected = np.flatnonzero((counts >= min_pixels) & draws)
+        return [Detection(int(i), sums[i] / counts[i], int(counts[i])) for i in detected]
+
+    def visible_cells(self, poses: np.ndarray, intrinsics: Intrinsics | None = None,
+                      tolerance_m: float = DEFAULT_TOLERANCE_M) -> np.ndarray:
+        """(..., N) bool over ``city.grid`` cells for poses (..., 5): the cell centre at
+        the target altitude is in the image and not behind a building (z-depth at most
+        the building depth at its pixel + ``tolerance_m``; no building there: visible).
+
+        Renders buildings only at ``intrinsics`` (default :attr:`visibility_intrinsics`):
+        the ground cannot hide a point above it, and leaving it out keeps the coarse
+        pixels of an oblique street from masking cells standing just above it.
+        """
+        poses = self.check_poses(poses)
+        intrinsics = intrinsics or self.visibility_intrinsics
+        flat = poses.reshape(-1, 5)
+        out = np.empty((len(flat), len(self.cell_points_m)), dtype=bool)
+        for i, pose in enumerate(flat):  # one GL draw per view; cells are vectorised
+            depth_m = self._depth(pose, intrinsics, {self._buildings: 0})
+            out[i] = visible_in_depth(depth_m, pose, intrinsics, self.cell_points_m,
+                                      tolerance_m)
+        return out.reshape(poses.shape[:-1] + out.shape[1:])
+
+    def visible_cells_turn(self, poses: np.ndarray, n_yaws: int = 4,
+                           intrinsics: Intrinsics | None = None,
+                           tolerance_m: float = DEFAULT_TOLERANCE_M) -> np.ndarray:
+        """(..., N) bool: cells seen from any of ``n_yaws`` headings of a full yaw turn at
+        each pose (``camera.yaw_turn``), the visibility of a planning candidate."""
+        if int(n_yaws) < 1:
+            raise ValueError(f"n_yaws must be at least 1, got {n_yaws}")
+        turned = yaw_turn(self.check_poses(poses), int(n_yaws))
+        return self.visible_cells(turned, intrinsics, tolerance_m).any(axis=-2)
+
+    # --- free space (ground truth) -----------------------------------------------------
+
+    def is_free(self, points_m: np.ndarray, clearance_m: float = 0.0) -> np.ndarray:
+        return self.city.is_free(points_m, clearance_m)
+
+    def segment_free(self, start_m: np.ndarray, end_m: np.ndarray, step_m: float = 1.0,
+                     clearance_m: float = 0.0) -> np.ndarray:
+        return self.city.segment_free(start_m, end_m, step_m, clearance_m)
+
+    def check_poses(self, poses: np.ndarray) -> np.ndarray:
+        """Poses (..., 5) as floats, or InvalidPoseError naming the first bad one."""
+        try:
+            poses = validate_pose(poses)
+        except ValueError as exc:
+            raise InvalidPoseError(str(exc)) from None
+        flat = poses.reshape(-1, 5)
+        below = flat[:, 2] <= 0.0
+        inside = self.city.inside_building(flat[:, :3])
+        for bad, why in ((below, "is at or below the ground (z <= 0)"),
+                         (inside, "is inside a building")):
+            if np.any(bad):
+                x, y, z = flat[np.argmax(bad), :3]
+                raise InvalidPoseError(
+                    f"camera position ({x:.1f}, {y:.1f}, {z:.1f}) m {why}; choose a free "
+                    f"position (above the ground and the rooftops)")
+        return poses
+
+    # --- internals ---------------------------------------------------------------------
+
+    def _aim(self, pose: np.ndarray, intrinsics: Intrinsics) -> pyrender.OffscreenRenderer:
+        camera = self._camera
+        camera.fx = camera.fy = intrinsics.focal_px
+        camera.cx, camera.cy = intrinsics.cx_px, intrinsics.cy_px
+        self.scene.set_pose(self._camera_node, pose_to_matrix(pose))
+        return shared_renderer(intrinsics.width_px, intrinsics.height_px)
+
+    def _depth(self, pose: np.ndarray, intrinsics: Intrinsics, seg_map: dict) -> np.ndarray:
+        """z-depth of the nodes in ``seg_map`` alone: a segmentation pass draws only those,
+        so targets (and, for visibility, the ground) are left out without touching them."""
+        renderer = self._aim(pose, intrinsics)
+        _, depth_m = renderer.render(self.scene, _FLAGS_SEG, seg_map)
+        return depth_m
+
+
+def _mesh(mesh) -> pyrender.Mesh:
+    return pyrender.Mesh.from_trimesh(mesh, smooth=False)
+
+
+def _seg_colour(index: int) -> tuple[int, int, int]:
+    """Target ``index`` as a segmentation colour (index + 1 in R + 256 G; 0 is 'none')."""
+    code = index + 1
+    return (code % 256, code // 256, 0)
+
+
+__all__ = ["SKY_DEPTH_M", "Detection", "InvalidPoseError", "World"]
