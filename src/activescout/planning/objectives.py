@@ -32,11 +32,34 @@ def detection_information(weights: np.ndarray, visibility: np.ndarray, detect_pr
     weights, visibility = _check(weights, visibility)
     _check_prob(detect_prob, "detect_prob")
     _check_prob(false_alarm_prob, "false_alarm_prob")
-    q = false_alarm_prob + (detect_prob - false_alarm_prob) * visibility  # (C, N)
-    p_detect = q @ weights.T  # (C, F)
-    expected_h = binary_entropy(q) @ weights.T  # (C, F)
+    p_detect = np.empty((len(visibility), len(weights)))
+    expected_h = np.empty_like(p_detect)
+    # Blocks of candidates, in place: the (C, N) temporaries of a one-shot expression
+    # (100 x 8000 doubles each) fall out of cache and cost 5x more than the arithmetic.
+    for i in range(0, len(visibility), _ROWS):
+        q = visibility[i : i + _ROWS] * (detect_prob - false_alarm_prob)
+        q += false_alarm_prob
+        p_detect[i : i + _ROWS] = (weights @ q.T).T
+        expected_h[i : i + _ROWS] = (weights @ _entropy_inplace(q).T).T
     # I >= 0 exactly (Jensen); clip the rounding error.
     return np.maximum(binary_entropy(p_detect) - expected_h, 0.0)
+
+
+#: Candidates per block in :func:`detection_information` (8 x 8000 doubles = 0.5 MB).
+_ROWS = 8
+
+
+def _entropy_inplace(q: np.ndarray) -> np.ndarray:
+    """Binary entropy (nats) of q, using q as scratch space. q is clipped into (0, 1)
+    so that 0 log 0 and 1 log 1 come out as 0 (to about 4e-15)."""
+    np.clip(q, 1e-300, 1.0 - 2.0**-53, out=q)
+    h = np.log(q)
+    h *= q  # q log q
+    log_rest = np.log1p(-q)
+    q -= 1.0
+    log_rest *= q  # -(1 - q) log(1 - q)
+    h -= log_rest  # q log q + (1 - q) log(1 - q)
+    return np.negative(h, out=h)
 
 
 def expected_detections(weights: np.ndarray, visibility: np.ndarray,
@@ -45,7 +68,8 @@ def expected_detections(weights: np.ndarray, visibility: np.ndarray,
     posterior mass in view times p_d (the greedy "MAP" baseline of the paper)."""
     weights, visibility = _check(weights, visibility)
     _check_prob(detect_prob, "detect_prob")
-    return detect_prob * (visibility @ weights.T)
+    # (F, N) @ (N, C) is the faster orientation for numpy's BLAS here (C >> F).
+    return detect_prob * (weights @ visibility.T).T
 
 
 #: Objectives by policy: ``OBJECTIVES[name](weights, visibility, detect_prob) -> (C, F)``.
