@@ -34,11 +34,14 @@ class FakeOverpass:
                 form = urllib.parse.parse_qs(self.rfile.read(length).decode())
                 outer.queries.append(form.get("data", [""])[0])
                 time.sleep(outer.delay_s)
-                self.send_response(outer.status)
-                self.send_header("Content-Type", outer.content_type)
-                self.send_header("Content-Length", str(len(outer.body)))
-                self.end_headers()
-                self.wfile.write(outer.body)
+                try:
+                    self.send_response(outer.status)
+                    self.send_header("Content-Type", outer.content_type)
+                    self.send_header("Content-Length", str(len(outer.body)))
+                    self.end_headers()
+                    self.wfile.write(outer.body)
+                except (BrokenPipeError, ConnectionResetError):
+                    pass  # the client gave up waiting (the timeout test)
 
             def log_message(self, *args):
                 pass

@@ -172,15 +172,23 @@ def _height_field(
     x0, y0 = mesh_bounds[0, :2]
     cols = int(np.ceil((mesh_bounds[1, 0] - x0) / res))
     rows = int(np.ceil((mesh_bounds[1, 1] - y0) / res))
-    xs = x0 + (np.arange(cols) + 0.5) * res
-    ys = y0 + (np.arange(rows) + 0.5) * res
-    gx, gy = np.meshgrid(xs, ys, indexing="xy")
-    tree = shapely.STRtree(footprints)
-    point_idx, building_idx = tree.query(shapely.points(gx.ravel(), gy.ravel()), predicate="within")
-    tops = np.array([b.height_m for b in buildings])
-    top = np.zeros(rows * cols)
-    np.maximum.at(top, point_idx, tops[building_idx])
-    return HeightField((float(x0), float(y0)), res, top.reshape(rows, cols))
+    top = np.zeros((rows, cols))
+    # one small window per building (its bounding box) instead of one point object per
+    # raster cell: shapely.contains_xy tests raw coordinates against the prepared footprint
+    bounds = shapely.bounds(footprints)
+    c0 = np.clip(np.floor((bounds[:, 0] - x0) / res - 0.5).astype(int), 0, cols)
+    c1 = np.clip(np.ceil((bounds[:, 2] - x0) / res + 0.5).astype(int), 0, cols)
+    r0 = np.clip(np.floor((bounds[:, 1] - y0) / res - 0.5).astype(int), 0, rows)
+    r1 = np.clip(np.ceil((bounds[:, 3] - y0) / res + 0.5).astype(int), 0, rows)
+    shapely.prepare(footprints)
+    for i, building in enumerate(buildings):
+        xs = x0 + (np.arange(c0[i], c1[i]) + 0.5) * res
+        ys = y0 + (np.arange(r0[i], r1[i]) + 0.5) * res
+        gx, gy = np.meshgrid(xs, ys, indexing="xy")
+        inside = shapely.contains_xy(footprints[i], gx, gy)
+        window = top[r0[i]:r1[i], c0[i]:c1[i]]
+        np.maximum(window, np.where(inside, building.height_m, 0.0), out=window)
+    return HeightField((float(x0), float(y0)), res, top)
 
 
 # --- cache on disk -----------------------------------------------------------------------

@@ -12,11 +12,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import trimesh
+from shapely.geometry.polygon import orient
 
 if TYPE_CHECKING:
     from activescout.maps.city import Building
 
 GROUND_TILE_M = 40.0
+MIN_PRISM_M = 0.5  # thinnest prism extruded (a part whose top is at its bottom)
+ROOF_SHADE, ROOF_NORMAL_Z = 0.7, 0.7  # faces whose normal points up this much are roofs
 # Muted facade colours (RGB 0-255): brick, sandstone, concrete, glass, limestone, slate.
 FACADE_PALETTE = np.array(
     [
@@ -35,10 +38,39 @@ FACADE_PALETTE = np.array(
 
 def extrude(building: Building) -> trimesh.Trimesh:
     """A closed prism from ``min_height_m`` to ``height_m`` (roof and floor capped)."""
-    extent = max(building.height_m - building.min_height_m, 0.5)
-    prism = trimesh.creation.extrude_polygon(building.footprint, extent)
-    prism.apply_translation((0.0, 0.0, building.min_height_m))
-    return prism
+    triangles = prism_triangles(building)
+    n = len(triangles)
+    return trimesh.Trimesh(triangles.reshape(-1, 3), np.arange(3 * n).reshape(n, 3))
+
+
+def prism_triangles(building: Building) -> np.ndarray:
+    """(T, 3, 3) triangles of the prism, wound so normals face out: roof and floor from an
+    earcut triangulation of the footprint (holes kept), and two triangles per ring edge for
+    the walls. Built with numpy rather than through trimesh's extrude_polygon, which
+    spends most of its time making and processing a mesh object per building."""
+    footprint = orient(building.footprint, 1.0)  # exterior counter-clockwise, holes clockwise
+    z0 = building.min_height_m
+    z1 = z0 + max(building.height_m - building.min_height_m, MIN_PRISM_M)
+    try:
+        vertices, faces = trimesh.creation.triangulate_polygon(footprint, engine="earcut")
+    except (ValueError, RuntimeError, IndexError):
+        # a footprint earcut cannot cut (rare, after repair): its convex hull keeps it solid
+        footprint = orient(footprint.convex_hull, 1.0)
+        vertices, faces = trimesh.creation.triangulate_polygon(footprint, engine="earcut")
+    cap = vertices[faces]  # (F, 3, 2)
+    e1, e2 = cap[:, 1] - cap[:, 0], cap[:, 2] - cap[:, 0]
+    clockwise = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0] < 0
+    cap[clockwise] = cap[clockwise, ::-1]
+    roof = np.concatenate([cap, np.full((*cap.shape[:2], 1), z1)], axis=-1)
+    floor = np.concatenate([cap[:, ::-1], np.full((*cap.shape[:2], 1), z0)], axis=-1)
+    rings = [np.asarray(footprint.exterior.coords)[:, :2]]
+    rings += [np.asarray(r.coords)[:, :2] for r in footprint.interiors]
+    a = np.concatenate([r[:-1] for r in rings])
+    b = np.concatenate([r[1:] for r in rings])
+    a0, b0 = np.c_[a, np.full(len(a), z0)], np.c_[b, np.full(len(b), z0)]
+    a1, b1 = np.c_[a, np.full(len(a), z1)], np.c_[b, np.full(len(b), z1)]
+    walls = np.concatenate([np.stack([a0, b0, b1], 1), np.stack([a0, b1, a1], 1)])
+    return np.concatenate([roof, floor, walls])
 
 
 def building_colours(n: int, seed: int = 0) -> np.ndarray:
@@ -51,18 +83,17 @@ def building_colours(n: int, seed: int = 0) -> np.ndarray:
 def city_mesh(
     buildings: list[Building], ground_bounds_m: tuple[float, float, float, float], seed: int = 0
 ) -> trimesh.Trimesh:
-    prisms = [extrude(b) for b in buildings]
+    prisms = [prism_triangles(b) for b in buildings]
     colours = building_colours(len(prisms), seed)
-    parts = [_flat_coloured(p, c, roof_shade=0.7) for p, c in zip(prisms, colours, strict=True)]
-    parts.append(ground_tiles(ground_bounds_m, seed))
+    triangles = np.concatenate(prisms)
+    face_rgb = np.repeat(colours, [len(p) for p in prisms], axis=0)
+    normal = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
+    length = np.linalg.norm(normal, axis=1)
+    roof = normal[:, 2] > ROOF_NORMAL_Z * np.maximum(length, 1e-12)
+    face_rgb[roof] *= ROOF_SHADE  # Unshared vertices, one colour per face: darker roofs
+    parts = [_with_face_colours(triangles.reshape(-1, 3), face_rgb),
+             ground_tiles(ground_bounds_m, seed)]
     return trimesh.util.concatenate(parts)
-
-
-def _flat_coloured(mesh: trimesh.Trimesh, rgb: np.ndarray, roof_shade: float) -> trimesh.Trimesh:
-    """Unshared vertices, one colour per face: ``rgb`` on walls, darker on roofs."""
-    face_rgb = np.tile(rgb, (len(mesh.faces), 1))
-    face_rgb[mesh.face_normals[:, 2] > 0.7] *= roof_shade
-    return _with_face_colours(mesh.vertices[mesh.faces].reshape(-1, 3), face_rgb)
 
 
 def _with_face_colours(corners: np.ndarray, face_rgb: np.ndarray) -> trimesh.Trimesh:
