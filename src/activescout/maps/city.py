@@ -213,8 +213,13 @@ def save_city(city: CityMap, folder: Path, extra_files: dict[str, Path] | None =
         for name, src in (extra_files or {}).items():
             shutil.copy2(src, tmp / name)
         if folder.exists():
-            shutil.rmtree(folder)
-        os.replace(tmp, folder)
+            # move the old map aside first, so readers see it missing only between two renames
+            old = Path(tempfile.mkdtemp(prefix=f".{folder.name}.old.", dir=folder.parent))
+            os.replace(folder, old / folder.name)
+            os.replace(tmp, folder)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, folder)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
