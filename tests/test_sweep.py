@@ -1,0 +1,310 @@
+"""`activescout sweep`: grid, identity, resume, executors (local processes and Ray), failures.
+
+Episodes are tiny (a synthetic city of boxes saved under a temporary maps folder, so
+workers load it by name through ACTIVESCOUT_MAPS_DIR, which they inherit).
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from activescout.episode.config import EpisodeConfig
+from activescout.errors import UserError
+from activescout.maps import save_city
+from activescout.maps.store import MAPS_ENV
+from activescout.maps.synthetic import box_city
+from activescout.recording import run_folder as rf
+from activescout.sweep import (
+    MANIFEST,
+    InlineExecutor,
+    LocalExecutor,
+    SweepSpec,
+    is_complete,
+    load_sweep_file,
+    parse_sets,
+    report_function,
+    report_sweep,
+    run_sweep,
+)
+from activescout.sweep.worker import episode_runner
+
+TINY = dict(planning_steps=2, control_steps=5, survey_images=4, candidates=3, particles=2,
+            width_px=64, height_px=64, visibility_px=32, turn_steps=2)
+TINY_SETS = [arg for k, v in TINY.items() for arg in ("--set", f"{k}={v}")]
+GRID = SweepSpec(maps=("tiny",), policies=("gt-mi", "gt-map"), seeds=(3, 4), settings=TINY)
+PAIR = SweepSpec(maps=("tiny",), policies=("gt-mi",), seeds=(3, 4), settings=TINY)  # in GRID
+TE = ("te_mean_m", "te_min_m", "te_max_m")
+
+
+@pytest.fixture(scope="module")
+def maps_dir(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("maps")
+    save_city(box_city([(-60, -60, -20, 60, 40), (40, -100, 100, -40, 30)], name="tiny"),
+              folder / "tiny")
+    previous = os.environ.get(MAPS_ENV)
+    os.environ[MAPS_ENV] = str(folder)  # read by the workers, which inherit it
+    yield folder
+    if previous is None:
+        os.environ.pop(MAPS_ENV)
+    else:
+        os.environ[MAPS_ENV] = previous
+
+
+@pytest.fixture(scope="module")
+def one_by_one(maps_dir, tmp_path_factory):
+    """The grid's runs made one by one, in this process, with the plain runner."""
+    root = tmp_path_factory.mktemp("direct")
+    from activescout.episode.runner import run_episode
+
+    return {run.name: run_episode(run.config, root / run.name) for run in GRID.runs()}
+
+
+@pytest.fixture(scope="module")
+def local_sweep(maps_dir, tmp_path_factory):
+    out = tmp_path_factory.mktemp("sweeps") / "local"
+    executor = LocalExecutor(workers=2)
+    try:
+        result = run_sweep(GRID, out, executor)
+    finally:
+        executor.close()
+    return result
+
+
+def assert_same_metrics(summaries: dict, expected: dict) -> None:
+    assert set(summaries) == set(expected)
+    for name, summary in summaries.items():
+        assert summary["status"] == "complete", (name, summary.get("error"))
+        assert summary["steps"] == expected[name]["steps"]
+        for key in TE:
+            assert summary[key] == pytest.approx(expected[name][key], rel=1e-9), (name, key)
+
+
+# ---------- the grid and run identity ----------
+
+
+def test_grid_names_carry_the_axes_and_a_hash_of_the_whole_config():
+    runs = SweepSpec(maps=("a", "b"), policies=("gt-mi", "gt-map"), seeds=(72, 80),
+                     settings=TINY).runs()
+    assert len(runs) == 8 and len({r.name for r in runs}) == 8
+    assert runs[0].name.startswith("a-gt-mi-active-s72-")
+    assert runs[0].name.endswith(runs[0].config_hash) and len(runs[0].config_hash) == 8
+    # any setting changes the hash, so two configs never share a folder
+    other = SweepSpec(maps=("a",), policies=("gt-mi",), seeds=(72,),
+                      settings={**TINY, "lambda_": 3.0}).runs()[0]
+    assert other.name != runs[0].name and other.config_hash != runs[0].config_hash
+    varied = SweepSpec(maps=("a",), policies=("gt-mi",), seeds=(72,), settings=TINY,
+                       vary={"lambda_": (1.0, 10.0)}).runs()
+    assert [r.config.lambda_ for r in varied] == [1.0, 10.0]
+    assert "-lambda1.0-" in varied[0].name
+
+
+def test_set_values_and_sweep_file(tmp_path):
+    assert parse_sets(["planning_steps=2", "kernel=gaussian", "lambda=3", "record_images=false"]
+                      ) == {"planning_steps": 2, "kernel": "gaussian", "lambda_": 3.0,
+                            "record_images": False}
+    path = tmp_path / "sweep.toml"
+    path.write_text('maps = ["tiny"]\npolicies = ["gt-mi", "gt-map"]\nseeds = [72, 80]\n'
+                    '[settings]\nplanning_steps = 2\n[vary]\nlambda = [1, 10]\n')
+    spec = SweepSpec(**load_sweep_file(path))
+    assert spec.seeds == (72, 80) and spec.settings == {"planning_steps": 2}
+    assert spec.vary == {"lambda_": (1.0, 10.0)} and len(spec.runs()) == 8
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--maps", "atlantis", "--policies", "gt-mi", "--seeds", "1"], "unknown map 'atlantis'"),
+        (["--maps", "tiny", "--policies", "gt-mi,warp", "--seeds", "1"], "unknown policy 'warp'"),
+        (["--maps", "tiny", "--policies", "gt-mi", "--seeds", "1",
+          "--target-policy", "dance"], "unknown target policy 'dance'"),
+        (["--maps", "tiny", "--policies", "gt-mi"], "the sweep has no seeds"),
+        (["--maps", "tiny", "--policies", "", "--seeds", "1"], "empty item"),
+        (["--maps", "tiny", "--policies", "gt-mi", "--seeds", "1,x"], "must be integers"),
+        (["--maps", "tiny", "--policies", "gt-mi", "--seeds", "1", "--set", "planning_steps"],
+         "malformed"),
+        (["--maps", "tiny", "--policies", "gt-mi", "--seeds", "1", "--set", "warp=9"],
+         "unknown config key 'warp'"),
+        (["--maps", "tiny", "--policies", "gt-mi", "--seeds", "1", "--set", "targets=many"],
+         "'targets' must be int"),
+        (["--maps", "tiny", "--policies", "gt-mi", "--seeds", "1", "--set", "seed=5"],
+         "seed is an axis"),
+        (["--maps", "tiny", "--policies", "gt-mi", "--seeds", "1", "--set", "targets=0"],
+         "--targets must be positive"),
+        (["--file", "FILE"], "unknown key 'sedes'"),
+    ],
+)
+def test_bad_input_is_one_clear_line_and_writes_nothing(maps_dir, tmp_path, args, message):
+    from cli.main import app
+
+    sweep_file = tmp_path / "bad.toml"
+    sweep_file.write_text('maps = ["tiny"]\npolicies = ["gt-mi"]\nsedes = [1]\n')
+    out = tmp_path / "out"
+    args = [str(sweep_file) if a == "FILE" else a for a in args]
+    result = CliRunner().invoke(app, ["sweep", *args, "--out", str(out)])
+    assert isinstance(result.exception, UserError), result.output
+    assert message in str(result.exception) and "\n" not in str(result.exception)
+    assert not out.exists()
+
+
+# ---------- executors give the same runs as one by one ----------
+
+
+def test_local_processes_give_the_same_metrics_as_runs_one_by_one(local_sweep, one_by_one):
+    assert local_sweep.counts.done == 4 and local_sweep.counts.failed == 0
+    assert_same_metrics(local_sweep.summaries, one_by_one)
+    manifest = json.loads((local_sweep.out_dir / MANIFEST).read_text())
+    assert manifest["status"] == "complete" and manifest["executor"]["slots"] == 2
+    assert {r["status"] for r in manifest["runs"].values()} == {"complete"}
+    for run in GRID.runs():  # the folder holds exactly that config
+        assert is_complete(local_sweep.out_dir / run.name, run.config_hash)
+
+
+def test_ray_gives_the_same_metrics_as_runs_one_by_one(maps_dir, one_by_one, tmp_path):
+    pytest.importorskip("ray")
+    from activescout.sweep import RayExecutor
+
+    executor = RayExecutor(num_cpus=2)
+    try:
+        assert executor.slots == 2
+        result = run_sweep(GRID, tmp_path / "ray", executor)
+    finally:
+        executor.close()
+    assert_same_metrics(result.summaries, one_by_one)
+
+
+def test_report_is_made_on_the_sweep(local_sweep):
+    if report_function() is None:
+        pytest.skip("activescout.report is not built yet")
+    made = report_sweep(local_sweep)
+    assert made.out_dir == local_sweep.out_dir / "report"
+    assert "gt-mi" in made.markdown and "gt-map" in made.markdown
+
+
+# ---------- resume ----------
+
+
+def test_interrupted_sweep_resumes_with_only_the_missing_runs(maps_dir, one_by_one, tmp_path):
+    """Ctrl-C a real `activescout sweep` after its first run, then rerun it."""
+    out = tmp_path / "cut"
+    cmd = [sys.executable, "-m", "cli.main", "sweep", "--maps", "tiny", "--policies",
+           "gt-mi,gt-map", "--seeds", "3,4", *TINY_SETS, "--workers", "1", "--no-report",
+           "--out", str(out)]
+    process = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                               cwd=Path(__file__).parents[1])
+    first = _wait_for_first_complete(out, process)
+    process.send_signal(signal.SIGINT)  # what Ctrl-C sends
+    output = process.communicate(timeout=60)[0].decode()
+    assert process.returncode != 0, output
+    manifest = json.loads((out / MANIFEST).read_text())
+    assert manifest["status"] == "interrupted", output
+    statuses = {n: r["status"] for n, r in manifest["runs"].items()}
+    assert statuses[first.name] == "complete"
+    assert "interrupted" in statuses.values(), statuses  # the run in flight said so
+    assert "running" not in statuses.values()
+    (out / first.name / "kept").write_text("")  # marks the folder that must be skipped
+
+    # a run killed hard has no summary: it must be rerun too
+    executor = LocalExecutor(workers=2)
+    try:
+        result = run_sweep(GRID, out, executor)
+    finally:
+        executor.close()
+    assert (result.counts.skipped, result.counts.done) == (1, 3)
+    assert (out / first.name / "kept").exists()
+    assert_same_metrics(result.summaries, one_by_one)
+    assert json.loads((out / MANIFEST).read_text())["status"] == "complete"
+
+
+def _wait_for_first_complete(out: Path, process: subprocess.Popen, timeout_s: float = 120):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        assert process.poll() is None, process.stdout.read().decode()
+        for run in GRID.runs():
+            if is_complete(out / run.name, run.config_hash):
+                return run
+        time.sleep(0.05)
+    process.kill()
+    raise AssertionError("no run completed")
+
+
+def test_a_folder_of_another_config_or_a_cut_run_is_replaced_not_mixed(maps_dir, tmp_path):
+    runs = GRID.runs()
+    out = tmp_path / "mixed"
+    result = run_sweep(GRID, out, InlineExecutor(runner=fake_runner), runs=runs)
+    assert result.counts.done == 4
+    # 1: same name, different config inside; 2: killed hard (no summary); others complete
+    other = json.loads((out / runs[1].name / rf.CONFIG).read_text())
+    other["config"]["lambda_"] = 99.0
+    (out / runs[1].name / rf.CONFIG).write_text(json.dumps(other))
+    (out / runs[2].name / rf.SUMMARY).unlink()
+    (out / runs[2].name / "partial").write_text("")
+    result = run_sweep(GRID, out, InlineExecutor(runner=fake_runner), runs=runs)
+    assert (result.counts.skipped, result.counts.done) == (2, 2)
+    assert is_complete(out / runs[1].name, runs[1].config_hash)
+    assert not (out / runs[2].name / "partial").exists()
+
+
+# ---------- failures ----------
+
+
+def test_a_failing_run_is_recorded_and_the_others_finish(maps_dir, one_by_one, tmp_path):
+    out = tmp_path / "failing"
+    executor = LocalExecutor(workers=2, runner=failing_for_seed_4)
+    try:
+        result = run_sweep(PAIR, out, executor)
+    finally:
+        executor.close()
+    assert (result.counts.done, result.counts.failed) == (1, 1)
+    for name, summary in result.summaries.items():
+        if "-s4-" in name:
+            assert summary["status"] == "failed"
+            assert summary["error"] == "RuntimeError: rotor fell off"
+            assert "rotor fell off" in (out / name / "error.txt").read_text()
+            assert json.loads((out / name / rf.SUMMARY).read_text())["status"] == "failed"
+        else:
+            assert summary[TE[0]] == pytest.approx(one_by_one[name][TE[0]], rel=1e-9)
+    manifest = json.loads((out / MANIFEST).read_text())
+    assert manifest["status"] == "incomplete"
+    assert [r["status"] for r in manifest["runs"].values()] == ["complete", "failed"]
+
+
+def test_a_worker_that_dies_hard_is_recorded_failed_and_the_pool_recovers(maps_dir, tmp_path):
+    out = tmp_path / "dying"
+    executor = LocalExecutor(workers=1, runner=dying_for_seed_3)
+    try:
+        result = run_sweep(PAIR, out, executor)
+    finally:
+        executor.close()
+    assert (result.counts.done, result.counts.failed) == (1, 1)
+    failed = [s for s in result.summaries.values() if s["status"] == "failed"]
+    assert all("BrokenProcessPool" in s["error"] for s in failed)
+
+
+# Runners injected through the executor (module level, so spawned workers import them).
+
+
+def fake_runner(config: EpisodeConfig, run_dir: Path) -> dict:
+    rf.prepare_run_dir(run_dir, force=True)
+    rf.write_json(run_dir / rf.CONFIG, {"config": config.to_dict()})
+    summary = {"status": "complete", "steps": 1, "te_mean_m": float(config.seed)}
+    rf.write_json(run_dir / rf.SUMMARY, summary)
+    return summary
+
+
+def failing_for_seed_4(config: EpisodeConfig, run_dir: Path) -> dict:
+    if config.seed == 4:
+        raise RuntimeError("rotor fell off")
+    return episode_runner(config, run_dir)
+
+
+def dying_for_seed_3(config: EpisodeConfig, run_dir: Path) -> dict:
+    if config.seed == 3:
+        os._exit(3)
+    return fake_runner(config, run_dir)
