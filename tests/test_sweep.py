@@ -153,6 +153,25 @@ def test_bad_input_is_one_clear_line_and_writes_nothing(maps_dir, tmp_path, args
     assert not out.exists()
 
 
+def test_cli_runs_a_sweep_file_with_set_overrides(maps_dir, one_by_one, tmp_path):
+    from cli.main import app
+
+    path = tmp_path / "sweep.toml"
+    settings = "".join(f"{k} = {v}\n" for k, v in {**TINY, "planning_steps": 9}.items())
+    path.write_text(f'maps = ["tiny"]\npolicies = ["gt-mi"]\nseeds = [3]\n[settings]\n{settings}')
+    out = tmp_path / "cli"
+    result = CliRunner().invoke(app, ["sweep", "--file", str(path), "--set", "planning_steps=2",
+                                      "--executor", "inline", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    name = GRID.runs()[0].name  # the --set won over the file: the same config as in GRID
+    manifest = json.loads((out / MANIFEST).read_text())
+    assert list(manifest["runs"]) == [name] and manifest["status"] == "complete"
+    assert manifest["runs"][name]["te_mean_m"] == pytest.approx(one_by_one[name]["te_mean_m"])
+    assert str(out) in result.output
+    if report_function() is not None:
+        assert (out / "report" / "table.md").is_file()
+
+
 # ---------- executors give the same runs as one by one ----------
 
 
