@@ -23,10 +23,13 @@ class Sun:
     """A directional sun: ``azimuth_deg`` from +x towards +y (as yaw), ``elevation_deg``
     above the horizon; shade = ambient + diffuse * max(0, n . towards_sun)."""
 
+    # A high sun from the south-south-east: roofs (drawn 0.7x darker in the map's colours)
+    # come out brightest, then south, east and the shaded north / west walls, each a
+    # distinct shade (factors 0.78, 0.66, 0.53, 0.35).
     azimuth_deg: float = -60.0
-    elevation_deg: float = 50.0
-    ambient: float = 0.45
-    diffuse: float = 0.7
+    elevation_deg: float = 65.0
+    ambient: float = 0.35
+    diffuse: float = 0.85
 
     @property
     def towards_sun(self) -> np.ndarray:

@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import trimesh
 
 from activescout.camera import (
     SKY_DEPTH_M,
@@ -70,6 +71,10 @@ class World:
         buildings, ground = split_ground(city.mesh)
         self._buildings = self.scene.add(_mesh(sun_shaded(buildings, sun)), name="buildings")
         self._ground = self.scene.add(_mesh(sun_shaded(ground, sun)), name="ground")
+        # Depth-only passes need no colours, so they draw the buildings with shared
+        # vertices: ~7x fewer vertices to transform (llvmpipe's vertex stage is serial).
+        self._occluders = self.scene.add(_occluder_mesh(buildings), name="occluders")
+        self._occluders.mesh.is_visible = False  # drawn only by the depth passes
         extent_m = float(np.linalg.norm(np.ptp(city.mesh.bounds, axis=0)))
         self._camera = pyrender.IntrinsicsCamera(1.0, 1.0, 0.0, 0.0, znear=ZNEAR_M,
                                                  zfar=2.0 * extent_m + 2000.0)
@@ -120,7 +125,7 @@ class World:
         flat = poses.reshape(-1, 5)
         out = np.empty((len(flat), intrinsics.height_px, intrinsics.width_px), np.float32)
         for i, pose in enumerate(flat):  # one GL draw per view
-            out[i] = self._depth(pose, intrinsics, {self._buildings: 0, self._ground: 0})
+            out[i] = self._depth(pose, intrinsics, {self._occluders: 0, self._ground: 0})
         return out.reshape(poses.shape[:-1] + out.shape[1:])
 
     # --- perception --------------------------------------------------------------------
@@ -168,7 +173,7 @@ class World:
         flat = poses.reshape(-1, 5)
         out = np.empty((len(flat), len(self.cell_points_m)), dtype=bool)
         for i, pose in enumerate(flat):  # one GL draw per view; cells are vectorised
-            depth_m = self._depth(pose, intrinsics, {self._buildings: 0})
+            depth_m = self._depth(pose, intrinsics, {self._occluders: 0})
             out[i] = visible_in_depth(depth_m, pose, intrinsics, self.cell_points_m,
                                       tolerance_m)
         return out.reshape(poses.shape[:-1] + out.shape[1:])
@@ -223,12 +228,23 @@ class World:
         """z-depth of the nodes in ``seg_map`` alone: a segmentation pass draws only those,
         so targets (and, for visibility, the ground) are left out without touching them."""
         renderer = self._aim(pose, intrinsics)
-        _, depth_m = renderer.render(self.scene, _FLAGS_SEG, seg_map)
+        self._occluders.mesh.is_visible = True
+        try:
+            _, depth_m = renderer.render(self.scene, _FLAGS_SEG, seg_map)
+        finally:
+            self._occluders.mesh.is_visible = False
         return depth_m
 
 
 def _mesh(mesh) -> pyrender.Mesh:
     return pyrender.Mesh.from_trimesh(mesh, smooth=False)
+
+
+def _occluder_mesh(buildings) -> pyrender.Mesh:
+    """The buildings as an indexed mesh with shared vertices and no colours."""
+    shared = trimesh.Trimesh(buildings.vertices, buildings.faces, process=False)
+    shared.merge_vertices()
+    return pyrender.Mesh.from_trimesh(shared, smooth=True)
 
 
 def _seg_colour(index: int) -> tuple[int, int, int]:

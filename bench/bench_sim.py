@@ -1,0 +1,173 @@
+"""Time the simulator on a bundled city, each figure against a baseline of the same run.
+
+    python bench/bench_sim.py [--map philly_cc] [--positions 100] [--baseline-views 2]
+
+1. RGB-D 320 x 320: `World.render` (sun baked into vertex colours, flat pass) against
+   pyrender's own lit render of the same mesh (a DirectionalLight + ambient, PBR shader).
+2. `visible_cells` for one pose: its low-res depth render, and what it adds beyond it
+   (projection of every cell centre + depth compare).
+3. The planner's load: the yaw-turn union (4 headings) for `--positions` candidates,
+   against the straightforward baseline, one trimesh ray per in-view cell per view
+   (`sim/raycast.py`), timed on a sample of rays of `--baseline-views` views and scaled
+   to all their in-view cells and to the same number of views; the agreement of the two
+   on the sampled in-view cells is printed.
+4. Resolution of the visibility render: time of the union and agreement, per size.
+
+Targets of issue 3 on a 2-core machine: >= 20 frames/s; < 10 ms beyond the render;
+< 3 s for the union of 100 candidates. The machine is shared, so read the ratios.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from activescout.camera import Intrinsics, pose_to_matrix, yaw_turn
+from activescout.maps import load_city
+from activescout.sim import World
+from activescout.sim.headless import pyrender, shared_renderer
+from activescout.sim.raycast import RayVisibility
+from activescout.sim.shading import split_ground
+from activescout.sim.visibility import in_view, visible_in_depth
+
+FPS_TARGET, BEYOND_RENDER_MS, TURN_TARGET_S = 20.0, 10.0, 3.0
+
+
+def candidate_poses(world: World, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Free positions at waypoint altitudes, pitched about the survey pitch, as a planner
+    samples them."""
+    scene = world.city.scene
+    (x0, x1), (y0, y1), (z0, z1) = scene.grid_x_m, scene.grid_y_m, scene.waypoint_altitude_m
+    poses = np.zeros((0, 5))
+    while len(poses) < n:
+        batch = np.column_stack([rng.uniform(x0, x1, 4 * n), rng.uniform(y0, y1, 4 * n),
+                                 rng.uniform(z0, z1, 4 * n), rng.uniform(-180, 180, 4 * n),
+                                 scene.survey_pitch_deg + rng.uniform(-10, 10, 4 * n)])
+        poses = np.concatenate([poses, batch[world.is_free(batch[:, :3])]])
+    return poses[:n]
+
+
+def best_of(fn, repeats: int) -> float:
+    """Fastest of ``repeats`` wall-clock timings (seconds): the least disturbed by load."""
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return min(times)
+
+
+def bench_rgbd(world: World, poses: np.ndarray, repeats: int) -> None:
+    world.render(poses[0])
+    ours = best_of(lambda: [world.render(p) for p in poses], repeats) / len(poses)
+    lit = pyrender.Scene(ambient_light=(0.35, 0.35, 0.35), bg_color=(0.62, 0.75, 0.9, 1.0))
+    lit.add(pyrender.Mesh.from_trimesh(world.city.mesh, smooth=False))
+    lit.add(pyrender.DirectionalLight(intensity=3.0), pose=_look(world.sun.towards_sun))
+    k = world.intrinsics
+    cam = lit.add(pyrender.IntrinsicsCamera(k.focal_px, k.focal_px, k.cx_px, k.cy_px,
+                                            znear=0.5, zfar=5000.0))
+    def lit_renders() -> None:
+        renderer = shared_renderer(k.width_px, k.height_px)
+        for p in poses:
+            lit.set_pose(cam, pose_to_matrix(p))
+            renderer.render(lit)
+
+    lit_renders()
+    base = best_of(lit_renders, repeats) / len(poses)
+    print(f"RGB-D {k.width_px}x{k.height_px}: {1 / ours:.1f} frames/s ({1e3 * ours:.1f} ms; "
+          f"target >= {FPS_TARGET:.0f}); pyrender lit baseline {1 / base:.1f} frames/s; "
+          f"ratio {base / ours:.1f}x")
+
+
+def _look(direction: np.ndarray) -> np.ndarray:
+    """A light pose whose -z axis points along -direction (light travels away from sun)."""
+    z = direction / np.linalg.norm(direction)
+    x = np.cross([0.0, 0.0, 1.0], z)
+    x = x / np.linalg.norm(x) if np.linalg.norm(x) > 1e-9 else np.array([1.0, 0.0, 0.0])
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2] = x, np.cross(z, x), z
+    return m
+
+
+def bench_one_pose(world: World, poses: np.ndarray, repeats: int) -> None:
+    k = world.visibility_intrinsics
+    depths = world.render_depth(poses, k)
+    render_s = best_of(lambda: world.render_depth(poses, k), repeats) / len(poses)
+    points = world.cell_points_m
+
+    def compare() -> None:
+        for pose, depth in zip(poses, depths, strict=True):
+            visible_in_depth(depth, pose, k, points)
+
+    beyond_s = best_of(compare, repeats) / len(poses)
+    whole_s = best_of(lambda: world.visible_cells(poses), repeats) / len(poses)
+    print(f"visible_cells, one pose ({len(points)} cells, {k.width_px}x{k.height_px} depth): "
+          f"{1e3 * whole_s:.2f} ms = render {1e3 * render_s:.2f} ms + {1e3 * beyond_s:.2f} ms "
+          f"beyond it (target < {BEYOND_RENDER_MS:.0f} ms)")
+
+
+def bench_turn(world: World, poses: np.ndarray, baseline_views: int, sample: int,
+               repeats: int, sizes: list[int]) -> None:
+    n_views = 4 * len(poses)
+    world.visible_cells_turn(poses[:2])  # warm up
+    ours = best_of(lambda: world.visible_cells_turn(poses), repeats)
+    # The baseline on the first candidates' turns: rays to a sample of each view's in-view
+    # cells, timed and scaled by the view's in-view count (ray cost is per ray).
+    views = yaw_turn(poses[:max(1, -(-baseline_views // 4))], 4).reshape(-1, 5)
+    views = views[:baseline_views]
+    ray = RayVisibility(split_ground(world.city.mesh)[0])
+    k = world.visibility_intrinsics
+    points = world.cell_points_m
+    rng = np.random.default_rng(1)
+    picked, reference, baseline_s = [], [], 0.0
+    for view in views:
+        idx = np.flatnonzero(in_view(points, view, k)[0])
+        chosen = rng.choice(idx, min(sample, len(idx)), replace=False)
+        start = time.perf_counter()
+        reference.append(ray.visible(view, k, points[chosen])[0])
+        baseline_s += (time.perf_counter() - start) * len(idx) / max(len(chosen), 1)
+        picked.append(chosen)
+    per_view = baseline_s / len(views)
+    baseline = per_view * n_views
+    print(f"yaw-turn union, {len(poses)} candidates x 4 headings: {ours:.2f} s "
+          f"(target < {TURN_TARGET_S:.0f} s); per-cell trimesh ray casts {per_view:.1f} s per "
+          f"view (timed on {sum(map(len, picked))} rays of {len(views)} views, scaled to their "
+          f"in-view cells) -> {baseline:.0f} s for {n_views} views; ratio {baseline / ours:.0f}x")
+    print(f"  {'px':>4} {'union s':>8} {'agree (in-view sample)':>23} {'IoU of visible':>15}")
+    for px in sizes:
+        kk = world.intrinsics.scaled(px)
+        t = best_of(lambda kk=kk: world.visible_cells_turn(poses, intrinsics=kk), 1)
+        fast = world.visible_cells(views, kk)
+        got = np.concatenate([f[c] for f, c in zip(fast, picked, strict=True)])
+        ref = np.concatenate(reference)
+        iou = (got & ref).sum() / max((got | ref).sum(), 1)
+        print(f"  {px:>4} {t:>8.2f} {(got == ref).mean():>23.4f} {iou:>15.3f}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--map", default="philly_cc")
+    parser.add_argument("--positions", type=int, default=100)
+    parser.add_argument("--baseline-views", type=int, default=4)
+    parser.add_argument("--baseline-rays", type=int, default=150, help="per baseline view")
+    parser.add_argument("--frames", type=int, default=40)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--sizes", default="64,96,128", help="visibility sizes to compare")
+    args = parser.parse_args()
+    city = load_city(args.map)
+    world = World(city, Intrinsics())
+    rng = np.random.default_rng(0)
+    poses = candidate_poses(world, max(args.positions, args.frames), rng)
+    print(f"map {args.map}: {len(city.mesh.faces)} triangles, {city.grid.n_cells} cells; "
+          f"visibility renders {world.visibility_intrinsics.width_px} px")
+    bench_rgbd(world, poses[:args.frames], args.repeats)
+    bench_one_pose(world, poses[:args.frames], args.repeats)
+    bench_turn(world, poses[:args.positions], args.baseline_views, args.baseline_rays,
+               args.repeats,
+               [int(s) for s in args.sizes.split(",") if s])
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,276 @@
+"""The simulator, with real headless renders: geometry, conventions, detection, visibility."""
+
+from __future__ import annotations
+
+import importlib.util
+
+import numpy as np
+import pytest
+from shapely.geometry import LineString, Point
+
+from activescout.camera import (
+    SKY_DEPTH_M,
+    Intrinsics,
+    matrix_to_pose,
+    pose_to_matrix,
+    project_points,
+    world_rays,
+)
+from activescout.errors import UserError
+from activescout.maps.synthetic import box_city
+from activescout.sim import TARGET_COLOURS, InvalidPoseError, World
+from activescout.sim.raycast import RayVisibility
+from activescout.sim.shading import Sun, split_ground, sun_shaded
+from activescout.sim.visibility import in_view
+
+# A wall facing the origin 40 m east (x = 40, y in [-10, 10], 20 m tall), a box to the
+# north-east, and a tall tower that hides what lies east of it.
+WALL = (40.0, -10.0, 60.0, 10.0, 20.0)
+NORTH_EAST = (60.0, 30.0, 70.0, 40.0, 20.0)
+TOWER = (-80.0, 60.0, -60.0, 100.0, 90.0)
+
+
+@pytest.fixture(scope="module")
+def world():
+    return World(box_city([WALL, NORTH_EAST, TOWER]))
+
+
+def test_box_covers_expected_pixels_with_exact_depth(world):
+    # Camera 10 m up at the origin looking east: the wall's face (20 x 20 m at 40 m)
+    # spans 160 px * 20 / 40 = 80 px each way, from column 120 and row 120.
+    depth = world.render_depth(np.array([0.0, 0.0, 10.0, 0.0, 0.0]))
+    on_wall = np.abs(depth - 40.0) < 0.03
+    rows, cols = np.nonzero(on_wall)
+    assert (rows.min(), rows.max(), cols.min(), cols.max()) == (120, 199, 120, 199)
+    assert on_wall.sum() == 80 * 80
+    assert np.abs(depth[125:195, 125:195] - 40.0).max() < 0.02
+    rgb, depth_rgbd = world.render(np.array([0.0, 0.0, 10.0, 0.0, 0.0]))
+    assert rgb.shape == (320, 320, 3) and rgb.dtype == np.uint8
+    assert depth_rgbd.dtype == np.float32
+    assert np.abs(depth_rgbd[125:195, 125:195] - 40.0).max() < 0.05
+    assert depth_rgbd[10, 160] == SKY_DEPTH_M  # above the wall: sky
+
+
+def test_pose_round_trip():
+    rng = np.random.default_rng(3)
+    poses = np.column_stack([rng.uniform(-500, 500, (50, 3)), rng.uniform(-180, 180, 50),
+                             rng.uniform(-89, 89, 50)])
+    back = matrix_to_pose(pose_to_matrix(poses))
+    np.testing.assert_allclose(back, poses, atol=1e-9)
+
+
+def test_yaw_zero_east_ninety_north_pitch_down(world):
+    centre = (160, 160)
+    east = world.render_depth(np.array([0.0, 0.0, 10.0, 0.0, 0.0]))
+    assert east[centre] == pytest.approx(40.0, abs=0.03)
+    # Facing east, the north-east box lies left of centre (north is to the left): its
+    # corners (60, 40) and (70, 30) project to u = 160 - 160 * y / x = 53.3 and 91.4.
+    upper = east[:150]  # above the horizon: only the wall and that box
+    ne_cols = np.nonzero(((upper > 45.0) & (upper < 80.0)).any(axis=0))[0]
+    np.testing.assert_array_equal(ne_cols, np.arange(53, 91))
+    north = world.render_depth(np.array([65.0, 0.0, 10.0, 90.0, 0.0]))
+    assert north[centre] == pytest.approx(30.0, abs=0.03)  # the box's south face, y = 30
+    west = world.render_depth(np.array([0.0, 0.0, 10.0, 180.0, 0.0]))
+    assert west[centre] == SKY_DEPTH_M  # nothing west at the horizon
+    world.set_targets([[0.0, 0.0, 4.0]])  # an 8 m box below the camera: top at z = 8
+    try:
+        _, down = world.render(np.array([0.0, 0.0, 30.0, 0.0, -90.0]))
+        assert down[centre] == pytest.approx(22.0, abs=0.05)
+    finally:
+        world.set_targets(np.zeros((0, 3)))
+    # Looking north 30 deg down from 30 m: the ground, z-depth 30 / sin 30 = 60 m on the
+    # axis; at the pixel centre (half a pixel off the axis) the ray through it says exactly.
+    slant_pose = np.array([0.0, -100.0, 30.0, 90.0, -30.0])
+    slant = world.render_depth(slant_pose)
+    origins, directions = world_rays(slant_pose, world.intrinsics)
+    expected = -origins[centre][2] / directions[centre][2]
+    assert expected == pytest.approx(60.0, abs=0.5)
+    assert slant[centre] == pytest.approx(expected, abs=0.02)
+
+
+def test_walls_and_roofs_differ_in_shade():
+    city = box_city([WALL])
+    buildings, ground = split_ground(city.mesh)
+    assert len(buildings.faces) + len(ground.faces) == len(city.mesh.faces)
+    lit = sun_shaded(buildings, Sun())
+    colours = np.asarray(lit.visual.vertex_colors)[lit.faces[:, 0], :3].astype(float)
+    normals = lit.face_normals
+    roof = colours[normals[:, 2] > 0.9].mean(axis=0)
+    walls = [colours[normals @ n > 0.9].mean(axis=0) for n in ((1, 0, 0), (-1, 0, 0),
+                                                                (0, -1, 0))]
+    shades = [roof.sum()] + [w.sum() for w in walls]  # roof, east, west, south
+    assert min(abs(a - b) for i, a in enumerate(shades) for b in shades[i + 1:]) > 10
+
+
+def test_target_behind_building_hidden_in_open_detected(world):
+    # From (0, 0, 10) looking east and a little down: target 0 behind the wall, target 1
+    # in the open in front of it.
+    pose = np.array([0.0, 0.0, 10.0, 0.0, -10.0])
+    world.set_targets([[70.0, 0.0, 4.0], [20.0, -6.0, 4.0]])
+    try:
+        detections = world.detect(pose, np.random.default_rng(0), detect_prob=1.0)
+        assert [d.target_index for d in detections] == [1]
+        det = detections[0]
+        assert det.pixels > 100
+        # The mean of the visible surface: within half a box of the true centre.
+        assert np.linalg.norm(det.position_m - [20.0, -6.0, 4.0]) < 4.5
+        assert det.position_m[0] == pytest.approx(16.0, abs=1.0)  # front face at x = 16
+        rgb, _ = world.render(pose)
+        u, v, _ = project_points(np.array([16.0, -6.0, 4.0]), pose, world.intrinsics)
+        pixel = rgb[int(v), int(u)].astype(float)
+        colour = TARGET_COLOURS[1].astype(float)
+        cos = pixel @ colour / np.linalg.norm(pixel) / np.linalg.norm(colour)
+        assert cos > 0.98  # the target's own (shaded) colour
+        assert world.detect(pose, np.random.default_rng(0), detect_prob=0.0) == []
+    finally:
+        world.set_targets(np.zeros((0, 3)))
+
+
+def test_detection_rate_is_binomial():
+    small = World(box_city([WALL]), Intrinsics(64, 64))
+    small.set_targets([[20.0, 0.0, 4.0]])
+    pose = np.array([0.0, 0.0, 10.0, 0.0, -10.0])
+    rng = np.random.default_rng(72)
+    trials = 400
+    hits = sum(len(small.detect(pose, rng, detect_prob=0.95)) for _ in range(trials))
+    sigma = np.sqrt(trials * 0.95 * 0.05)
+    assert abs(hits - 0.95 * trials) < 4 * sigma
+    # min_pixels is a real threshold: the target covers a known number of pixels.
+    pixels = small.detect(pose, rng, detect_prob=1.0)[0].pixels
+    assert small.detect(pose, rng, detect_prob=1.0, min_pixels=pixels + 1) == []
+
+
+def test_visible_cells_from_above_and_behind_a_wall(world):
+    above = world.visible_cells(np.array([0.0, 0.0, 110.0, 0.0, -90.0]))
+    behind = world.visible_cells(np.array([62.0, 0.0, 5.0, 180.0, 0.0]))  # facing the wall
+    assert above.sum() > 300
+    assert behind.sum() < 10
+    # Cells under a building are never visible.
+    assert not above[world.city.grid.inside_building].any()
+
+
+def test_visible_cells_batches_and_yaw_turn(world):
+    poses = np.array([[0.0, 0.0, 30.0, 0.0, -30.0], [0.0, -50.0, 60.0, 45.0, -45.0],
+                      [-100.0, 0.0, 20.0, 90.0, -20.0]])
+    one_by_one = np.stack([world.visible_cells(p) for p in poses])
+    batched = world.visible_cells(poses.reshape(3, 1, 5))
+    assert batched.shape == (3, 1, world.city.grid.n_cells)
+    np.testing.assert_array_equal(batched[:, 0], one_by_one)
+    turn = world.visible_cells_turn(poses, n_yaws=4)
+    assert turn.shape == (3, world.city.grid.n_cells)
+    assert np.all(turn >= one_by_one)  # the turn includes the first heading
+    assert np.all(turn.sum(axis=1) > 1.5 * one_by_one.sum(axis=1))
+
+
+def _agreement(world, poses, n_sample, rng):
+    buildings, _ = split_ground(world.city.mesh)
+    ray = RayVisibility(buildings)
+    k = world.visibility_intrinsics
+    fast = world.visible_cells(poses)
+    agree, count, seen = 0, 0, 0
+    for pose, vis in zip(poses, fast, strict=True):
+        idx = np.flatnonzero(in_view(world.cell_points_m, pose, k)[0])
+        idx = rng.choice(idx, min(n_sample, len(idx)), replace=False)
+        ref = ray.visible(pose, k, world.cell_points_m[idx])[0]
+        agree += int((ref == vis[idx]).sum())
+        count += len(idx)
+        seen += int(ref.sum())
+    return agree / count, seen
+
+
+def test_visible_cells_agree_with_ray_casts_box_city(world):
+    poses = np.array([[0.0, 0.0, 30.0, 0.0, -30.0], [0.0, -150.0, 60.0, 60.0, -35.0],
+                      [-150.0, 150.0, 15.0, -30.0, -10.0], [100.0, 100.0, 80.0, -135.0, -50.0]])
+    agreement, seen = _agreement(world, poses, 10_000, np.random.default_rng(0))
+    assert seen > 200  # enough visible cells in the sample to mean something
+    assert agreement > 0.98  # over in-view cells only (out-of-view ones agree trivially)
+
+
+def _bundled_city():
+    if importlib.util.find_spec("activescout.maps.pipeline") is None:
+        pytest.skip("bundled maps need activescout.maps.pipeline (not landed yet)")
+    from activescout.maps import load_city
+
+    return load_city("philly_cc")
+
+
+@pytest.fixture(scope="module")
+def philly():
+    return World(_bundled_city())
+
+
+def test_bundled_city_visible_from_above_and_street(philly):
+    city = philly.city
+    above = philly.visible_cells(np.array([300.0, 200.0, 150.0, 0.0, -90.0]))
+    assert above.sum() > 150
+    pose = _facing_a_wall(philly)
+    behind = philly.visible_cells(pose)
+    assert behind.sum() < 0.1 * above.sum()
+    # Cells under buildings taller than the targets' altitude are hidden, up to those
+    # within half a (4.7 m) visibility pixel of a roof edge; cells on 3 m sheds are seen.
+    tall = city.heights.top_at(city.grid.centres_m) > city.scene.target_altitude_m + 1.0
+    assert (above & tall).sum() <= 0.03 * above.sum()
+
+
+def _facing_a_wall(world):
+    """A street-level pose 3 m in front of a tall building's wall, looking at it."""
+    tall = sorted(world.city.buildings, key=lambda b: -b.height_m)
+    for building in tall[:40]:
+        centre = np.array(building.footprint.centroid.coords[0])
+        for yaw in range(0, 360, 45):
+            d = np.array([np.cos(np.deg2rad(yaw)), np.sin(np.deg2rad(yaw))])
+            crossing = LineString([centre, centre + 2000 * d]).intersection(
+                building.footprint.exterior)
+            points = [np.asarray(g.coords[0]) for g in getattr(crossing, "geoms", [crossing])
+                      if not g.is_empty and g.geom_type == "Point"]
+            if not points:
+                continue
+            xy = max(points, key=lambda q: np.linalg.norm(q - centre)) + 3.0 * d
+            pose = np.array([*xy, 5.0, yaw + 180.0, 0.0])
+            clear = building.footprint.exterior.distance(Point(xy)) > 2.5
+            if clear and world.is_free(pose[:3]):
+                return pose
+    pytest.skip("no tall building with a free street in front of it")
+
+
+def test_bundled_city_agrees_with_ray_casts(philly):
+    rng = np.random.default_rng(5)
+    poses = []
+    while len(poses) < 4:
+        p = np.array([rng.uniform(-700, 700), rng.uniform(-400, 400), rng.uniform(50, 150),
+                      rng.uniform(-180, 180), rng.uniform(-70, -30)])
+        if philly.is_free(p[:3]):
+            poses.append(p)
+    agreement, seen = _agreement(philly, np.array(poses), 60, rng)
+    assert seen > 10
+    assert agreement > 0.98
+
+
+def test_bad_inputs(world):
+    bad_poses = {
+        "NaN": [np.nan, 0, 10, 0, 0],
+        "below ground": [0, 0, -1, 0, 0],
+        "inside a building": [50, 0, 10, 0, 0],
+    }
+    for why, pose in bad_poses.items():
+        with pytest.raises(InvalidPoseError) as info:
+            world.render(np.array(pose, dtype=float))
+        assert isinstance(info.value, ValueError) and isinstance(info.value, UserError), why
+    with pytest.raises(InvalidPoseError, match="inside a building"):
+        world.visible_cells(np.array([[0, 0, 10, 0, 0], [50, 0, 10, 0, 0]], dtype=float))
+    with pytest.raises(ValueError, match="5 numbers"):
+        world.render(np.zeros(4))
+    for size in [(0, 10), (10, -1)]:
+        with pytest.raises(ValueError, match="image size"):
+            Intrinsics(*size)
+    for fov in (0.0, 180.0, -5.0):
+        with pytest.raises(ValueError, match="FOV"):
+            Intrinsics(64, 64, fov)
+    with pytest.raises(ValueError, match="image size"):
+        world.render_depth(np.array([0, 0, 10, 0, 0.0]), Intrinsics(5000, 10))
+    with pytest.raises(ValueError, match="detect_prob"):
+        world.detect(np.array([0, 0, 10, 0, 0.0]), np.random.default_rng(0), detect_prob=1.5)
+    with pytest.raises(ValueError, match="NaN"):
+        world.set_targets([[np.nan, 0, 0]])
+    with pytest.raises(ValueError, match="n_yaws"):
+        world.visible_cells_turn(np.array([0, 0, 10, 0, 0.0]), n_yaws=0)
