@@ -10,7 +10,6 @@ MODULES = [
     "cli.maps_cmd",
     "cli.fetch_map",
     "cli.run",
-    "cli.report",
     "cli.sweep",
     "cli.render",
 ]
