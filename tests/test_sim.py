@@ -207,7 +207,7 @@ def test_bundled_city_visible_from_above_and_street(philly):
     behind = philly.visible_cells(pose)
     assert behind.sum() < 0.1 * above.sum()
     # Cells under buildings taller than the targets' altitude are hidden, up to those
-    # within half a (4.7 m) visibility pixel of a roof edge; cells on 3 m sheds are seen.
+    # within half a (3 m) visibility pixel of a roof edge; cells on 3 m sheds are seen.
     tall = city.heights.top_at(city.grid.centres_m) > city.scene.target_altitude_m + 1.0
     assert (above & tall).sum() <= 0.03 * above.sum()
 
@@ -274,3 +274,31 @@ def test_bad_inputs(world):
         world.set_targets([[np.nan, 0, 0]])
     with pytest.raises(ValueError, match="n_yaws"):
         world.visible_cells_turn(np.array([0, 0, 10, 0, 0.0]), n_yaws=0)
+
+
+def test_render_cli_writes_rgb_and_depth(tmp_path, monkeypatch):
+    from PIL import Image
+    from typer.testing import CliRunner
+
+    from activescout.maps import save_city
+    from cli.main import app
+
+    save_city(box_city([WALL, TOWER], name="clibox"), tmp_path / "maps" / "clibox")
+    monkeypatch.setenv("ACTIVESCOUT_MAPS_DIR", str(tmp_path / "maps"))
+    out = tmp_path / "view.png"
+    runner = CliRunner()
+    result = runner.invoke(app, ["render", "--map", "clibox", "--pose=0,0,10,0,-10",
+                                 "--out", str(out), "--targets", "3", "--seed", "1",
+                                 "--width", "96", "--height", "64"])
+    assert result.exit_code == 0, result.output
+    rgb = np.asarray(Image.open(out))
+    depth = np.asarray(Image.open(tmp_path / "view_depth.png"))
+    assert rgb.shape == depth.shape == (64, 96, 3)
+    assert len(np.unique(rgb.reshape(-1, 3), axis=0)) > 10  # a picture, not a blank
+    for args, message in [(["--pose", "1,2,3"], "five numbers"),
+                          (["--pose=50,0,10,0,0"], "inside a building"),
+                          (["--pose=0,0,10,0,0", "--fov", "180"], "FOV"),
+                          (["--pose=0,0,10,0,0", "--width", "0"], "image size")]:
+        result = runner.invoke(app, ["render", "--map", "clibox", "--out", str(out), *args])
+        assert isinstance(result.exception, UserError), args
+        assert message in str(result.exception)

@@ -13,9 +13,11 @@ import numpy as np
 
 from activescout.camera import SKY_DEPTH_M, Intrinsics, project_points
 
-#: Default slack of the depth comparison (metres): absorbs depth-buffer quantisation and
-#: the depth change of a wall across one pixel.
-DEFAULT_TOLERANCE_M = 1.0
+#: Default slack of the depth comparison (metres). A cell centre floats in the air, so it
+#: is never its own occluder; the slack only absorbs depth-buffer quantisation (24 bit,
+#: near plane 0.5 m: 0.12 m at 1 km). Larger values count points just inside a low
+#: building as seen (the per-cell ray casts agree best at 0-0.5 m).
+DEFAULT_TOLERANCE_M = 0.5
 
 
 def in_view(points_m: np.ndarray, pose: np.ndarray, intrinsics: Intrinsics

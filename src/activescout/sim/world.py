@@ -29,9 +29,10 @@ from activescout.sim.visibility import DEFAULT_TOLERANCE_M, visible_in_depth
 
 #: Sky colour of RGB renders (RGBA, 0-1).
 SKY_RGBA = (0.62, 0.75, 0.90, 1.0)
-#: Side of the default low-resolution visibility render (px); 64 px keeps the yaw-turn
-#: union of 100 candidates under 3 s and agrees with per-cell ray casts on >98 % of cells.
-VISIBILITY_PX = 64
+#: Side of the default low-resolution visibility render (px). On the bundled cities 96 px
+#: agrees with per-cell ray casts on 98.7-99.5 % of in-view cells (64 px: 97.9-99 %,
+#: 128 px: 99.2-99.8 %) and keeps the yaw-turn union of 100 candidates under 3 s.
+VISIBILITY_PX = 96
 ZNEAR_M = 0.5
 _FLAGS_RGB = pyrender.RenderFlags.FLAT  # lighting is baked into the vertex colours
 # SEG disables multisampling, so every depth sample lies at its pixel centre, matching
