@@ -10,6 +10,7 @@ MODULES = [
     "cli.maps_cmd",
     "cli.fetch_map",
     "cli.run",
+    "cli.report",
     "cli.sweep",
     "cli.render",
 ]

@@ -1,0 +1,206 @@
+"""Run folders into pandas: find them, read them, survive crashed and partial runs.
+
+A run folder is any folder with a ``metrics.csv`` (recording/README.md). Runs are found
+recursively under each path given. A run killed hard has no ``summary.json`` and may end
+in a partial CSV line: it is read up to its last complete step, with a warning, and its
+tracking error is recomputed from the metrics table (never taken from the summary, so
+that complete and partial runs are measured the same way).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from activescout.errors import UserError
+from activescout.recording import run_folder as rf
+from activescout.recording.metrics import tracking_error_summary
+
+ERROR_COLUMN = re.compile(r"^error_m_(\d+)$")
+
+
+@dataclass
+class Run:
+    """One recorded episode, read back."""
+
+    path: Path
+    config: dict  # EpisodeConfig fields
+    summary: dict | None  # None: the run never wrote one (killed hard)
+    metrics: pd.DataFrame  # one row per complete control step
+    planning: pd.DataFrame  # one row per candidate per planning step (may be empty)
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def name(self) -> str:
+        return self.path.name
+
+    @property
+    def map(self) -> str:
+        return str(self._field("map"))
+
+    @property
+    def policy(self) -> str:
+        return str(self._field("policy"))
+
+    @property
+    def method(self) -> str:
+        return method_label(self.config)
+
+    @property
+    def target_policy(self) -> str:
+        return str(self._field("target_policy"))
+
+    @property
+    def seed(self) -> int:
+        return int(self._field("seed"))
+
+    @property
+    def status(self) -> str:
+        return self.summary.get("status", "unknown") if self.summary else "crashed"
+
+    @property
+    def steps(self) -> int:
+        return len(self.metrics)
+
+    @property
+    def survey_steps(self) -> int:
+        return int(self.config.get("survey_images", 0))
+
+    @property
+    def n_targets(self) -> int:
+        return len(self.target_ids)
+
+    @property
+    def target_ids(self) -> list[int]:
+        return sorted(int(m.group(1)) for c in self.metrics.columns if (m := ERROR_COLUMN.match(c)))
+
+    def errors_m(self) -> np.ndarray:
+        """(steps, targets) planar tracking error e_it."""
+        return self.metrics[[f"error_m_{i}" for i in self.target_ids]].to_numpy(np.float64)
+
+    def tracking_error(self) -> dict[str, float]:
+        """TE mean / min / max of this run (the one definition, recording.metrics)."""
+        if self.steps == 0 or self.n_targets == 0:
+            return {"te_mean_m": np.nan, "te_min_m": np.nan, "te_max_m": np.nan}
+        return tracking_error_summary(self.errors_m())
+
+    def psnr_columns(self) -> list[str]:
+        """``belief_psnr*`` columns with at least one value: present for NeRF runs."""
+        return [
+            c
+            for c in self.metrics.columns
+            if c.startswith("belief_psnr") and self.metrics[c].notna().any()
+        ]
+
+    def _field(self, name: str):
+        if self.summary and name in self.summary:
+            return self.summary[name]
+        return self.config.get(name, "?")
+
+
+def method_label(config: dict) -> str:
+    """The method a run used, as the table names it: the scout policy, plus the NeRF
+    variant when the config names one (``nerf_steps`` training steps per phase,
+    ``nerf_pretrain`` for the offline-pretrained NeRF): e.g. ``nerf-mi:2k``."""
+    policy = str(config.get("policy", "?"))
+    if not policy.startswith("nerf"):
+        return policy
+    if config.get("nerf_pretrain"):
+        return f"{policy}:offline"
+    steps = config.get("nerf_steps")
+    if isinstance(steps, int | float) and steps > 0:
+        return f"{policy}:{steps / 1000:g}k"
+    return policy
+
+
+def find_runs(paths: list[Path]) -> list[Path]:
+    """Run folders at or below each path, sorted, without duplicates."""
+    found: dict[Path, None] = {}
+    for path in map(Path, paths):
+        if not path.exists():
+            raise UserError(f"{path} does not exist; give run folders or a folder of runs")
+        if (path / rf.METRICS).is_file():
+            found[path.resolve()] = None
+            continue
+        for metrics in sorted(path.rglob(rf.METRICS)):
+            found[metrics.parent.resolve()] = None
+    return list(found)
+
+
+def load_runs(paths: list[Path]) -> list[Run]:
+    """Every run at or below ``paths``; a clear error when there is none."""
+    folders = find_runs(paths)
+    if not folders:
+        shown = ", ".join(str(p) for p in paths)
+        raise UserError(
+            f"no runs found in {shown} (a run folder holds {rf.METRICS}); "
+            f"record one with `activescout run`"
+        )
+    return [load_run(folder) for folder in folders]
+
+
+def load_run(path: Path) -> Run:
+    path = Path(path)
+    warnings: list[str] = []
+    config = _read_json(path / rf.CONFIG, warnings).get("config", {})
+    summary = _read_json(path / rf.SUMMARY, warnings) or None
+    metrics, cut = read_table(path / rf.METRICS)
+    planning = read_table(path / rf.PLANNING)[0] if (path / rf.PLANNING).exists() else None
+    if cut:
+        warnings.append(f"{path.name}: metrics.csv ends in a partial line (dropped)")
+    if summary is None:
+        warnings.append(
+            f"{path.name}: no summary.json (the run was killed?); "
+            f"reported up to its last complete step ({len(metrics)} steps)"
+        )
+    elif summary.get("status") != "complete":
+        warnings.append(
+            f"{path.name}: run {summary.get('status', 'unknown')} after {len(metrics)} of "
+            f"{summary.get('planned_steps', '?')} steps; reported up to its last complete step"
+        )
+    if not config and summary is None:
+        warnings.append(f"{path.name}: no config.json either; map/policy/seed unknown")
+    return Run(
+        path=path,
+        config=config,
+        summary=summary,
+        metrics=metrics,
+        planning=planning if planning is not None else pd.DataFrame(),
+        warnings=warnings,
+    )
+
+
+def read_table(path: Path) -> tuple[pd.DataFrame, bool]:
+    """A CSV written row by row, read up to its last complete line.
+
+    Returns the table and whether a partial last line was dropped. A line is complete
+    when its newline was written (CsvTable writes and flushes whole rows, so a hard kill
+    can only cut the last one)."""
+    data = Path(path).read_bytes()
+    cut = False
+    if data and not data.endswith(b"\n"):
+        data = data[: data.rfind(b"\n") + 1]
+        cut = True
+    if not data.strip():
+        return pd.DataFrame(), cut
+    # "detected" holds space-separated target ids: text, not numbers
+    table = pd.read_csv(io.BytesIO(data), dtype={"detected": str}, low_memory=False)
+    if "detected" in table.columns:
+        table["detected"] = table["detected"].fillna("")
+    return table, cut
+
+
+def _read_json(path: Path, warnings: list[str]) -> dict:
+    if not path.exists():
+        return {}
+    try:
+        return json.loads(path.read_text())
+    except ValueError as exc:
+        warnings.append(f"{path.parent.name}: {path.name} is unreadable ({exc})")
+        return {}

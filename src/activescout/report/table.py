@@ -1,0 +1,128 @@
+"""The paper's Table II from runs: one row per (map, method, target policy), TE mean /
+min / max as mean +- std over the seeds present, and the number of seeds.
+
+The standard deviation is the population one (``ddof=0``, numpy's default), so a single
+seed has std 0 rather than NaN; with the paper's 3 seeds the sample std is sqrt(3/2)
+times larger.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from activescout.report.runs import Run
+
+KEYS = ["map", "method", "target_policy"]
+MEASURES = ["te_mean_m", "te_min_m", "te_max_m"]
+HEADERS = {"te_mean_m": "TE mean (m)", "te_min_m": "TE min (m)", "te_max_m": "TE max (m)"}
+PAPER_FILE = Path(__file__).resolve().parents[1] / "data" / "paper_table2.csv"
+
+
+def runs_table(runs: list[Run]) -> pd.DataFrame:
+    """One row per run: what it was, how far it got, its TE."""
+    rows = []
+    for run in runs:
+        rows.append(
+            {
+                "map": run.map,
+                "method": run.method,
+                "policy": run.policy,
+                "target_policy": run.target_policy,
+                "seed": run.seed,
+                "status": run.status,
+                "steps": run.steps,
+                "planned_steps": (run.summary or {}).get("planned_steps", np.nan),
+                "targets": run.n_targets,
+                **run.tracking_error(),
+                "run": str(run.path),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def tracking_table(per_run: pd.DataFrame) -> pd.DataFrame:
+    """Table II: mean and std over seeds of each TE measure, per (map, method, targets)."""
+    if per_run.empty:
+        return pd.DataFrame(columns=[*KEYS, "seeds"])
+    grouped = per_run.groupby(KEYS, sort=True)
+    out = grouped[MEASURES].agg(["mean", lambda v: float(np.std(v.to_numpy()))])
+    out.columns = [m if stat == "mean" else f"{m[:-2]}_std_m" for m, stat in out.columns]
+    out["seeds"] = grouped["seed"].nunique()
+    out["seed_list"] = grouped["seed"].agg(lambda s: " ".join(str(v) for v in sorted(set(s))))
+    out = out.reset_index()
+    return out[[*KEYS, "seeds", *_measure_columns(), "seed_list"]]
+
+
+def paper_table() -> pd.DataFrame:
+    """The paper's Table II (src/activescout/data/paper_table2.csv, with its source)."""
+    return pd.read_csv(PAPER_FILE, comment="#")
+
+
+def with_paper(table: pd.DataFrame, paper: pd.DataFrame | None = None) -> pd.DataFrame:
+    """Our rows next to the paper's (``paper_*`` columns); the paper's rows for the maps
+    we ran that we have no runs of are kept, with our columns empty."""
+    paper = paper_table() if paper is None else paper
+    paper = paper[paper["map"].isin(table["map"])] if len(table) else paper
+    renamed = paper[[*KEYS, "paper_method", "seeds", *_measure_columns()]].rename(
+        columns={c: f"paper_{c}" for c in ["seeds", *_measure_columns()]}
+    )
+    return table.merge(renamed, on=KEYS, how="outer").sort_values(KEYS, ignore_index=True)
+
+
+def _measure_columns() -> list[str]:
+    return [c for m in MEASURES for c in (m, f"{m[:-2]}_std_m")]
+
+
+# -- formats ------------------------------------------------------------------------------
+def _cell(mean: float, std: float, sep: str) -> str:
+    if pd.isna(mean):
+        return "-"
+    return f"{mean:.3f}{sep}{std:.3f}"
+
+
+def _display_rows(table: pd.DataFrame, sep: str) -> tuple[list[str], list[list[str]]]:
+    compare = "paper_te_mean_m" in table.columns
+    headers = ["Map", "Method", "Targets", "Seeds", *HEADERS.values()]
+    if compare:
+        headers += [f"paper {h}" for h in HEADERS.values()]
+    rows = []
+    for _, r in table.iterrows():
+        seeds = "-" if pd.isna(r.get("seeds")) else str(int(r["seeds"]))
+        row = [str(r["map"]), str(r["method"]), str(r["target_policy"]), seeds]
+        row += [_cell(r[m], r[f"{m[:-2]}_std_m"], sep) for m in MEASURES]
+        if compare:
+            row += [_cell(r[f"paper_{m}"], r[f"paper_{m[:-2]}_std_m"], sep) for m in MEASURES]
+        rows.append(row)
+    return headers, rows
+
+
+def to_markdown(table: pd.DataFrame) -> str:
+    headers, rows = _display_rows(table, " ± ")
+    lines = ["| " + " | ".join(headers) + " |", "|" + "|".join(["---"] * len(headers)) + "|"]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+def to_latex(table: pd.DataFrame) -> str:
+    """A booktabs tabular in the paper's layout (needs ``\\usepackage{booktabs}``)."""
+    headers, rows = _display_rows(table, r" $\pm$ ")
+    align = "l l l r " + " ".join(["r"] * (len(headers) - 4))
+    out = [rf"\begin{{tabular}}{{{align}}}", r"\toprule", " & ".join(headers) + r" \\"]
+    out.append(r"\midrule")
+    previous_map = None
+    for row in rows:
+        if previous_map is not None and row[0] != previous_map:
+            out.append(r"\midrule")
+        previous_map = row[0]
+        out.append(" & ".join(_latex_escape(c) for c in row) + r" \\")
+    out += [r"\bottomrule", r"\end{tabular}"]
+    return "\n".join(out) + "\n"
+
+
+def _latex_escape(text: str) -> str:
+    if "$" in text:  # already LaTeX (the +- cells)
+        return text
+    return text.replace("_", r"\_").replace("&", r"\&").replace("%", r"\%")

@@ -1,0 +1,274 @@
+"""`activescout report` / `view` / the live sink on real short episodes (two policies,
+two seeds) recorded by the episode runner into a synthetic city."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from PIL import Image
+from typer.testing import CliRunner
+
+from activescout.episode.config import EpisodeConfig
+from activescout.errors import UserError
+from activescout.recording.metrics import tracking_error_summary
+from activescout.report.build import write_report
+from activescout.report.runs import load_run, load_runs, method_label
+from activescout.report.table import paper_table, to_latex, with_paper
+
+POLICIES, SEEDS = ("gt-mi", "gt-map"), (1, 2)
+SHORT = dict(
+    map="boxes",  # not a built map: the report must cope (trajectory without buildings)
+    planning_steps=2,
+    control_steps=5,
+    survey_images=4,
+    candidates=3,
+    particles=2,
+    width_px=64,
+    height_px=64,
+    visibility_px=32,
+    turn_steps=2,
+)
+
+
+@pytest.fixture(scope="module")
+def sweep(tmp_path_factory, small_city):
+    from activescout.episode.runner import run_episode
+
+    root = tmp_path_factory.mktemp("sweep")
+    for policy in POLICIES:
+        for seed in SEEDS:
+            config = EpisodeConfig(policy=policy, seed=seed, **SHORT)
+            run_episode(config, root / "runs" / policy / f"s{seed}", city=small_city)
+    return root / "runs"
+
+
+@pytest.fixture(scope="module")
+def report(sweep, tmp_path_factory, small_city):
+    out = tmp_path_factory.mktemp("report")
+    return write_report([sweep], out, city_loader=lambda name: small_city)
+
+
+def _recomputed(folder: Path) -> dict[str, float]:
+    metrics = pd.read_csv(folder / "metrics.csv")
+    errors = metrics[[c for c in metrics.columns if c.startswith("error_m_")]].to_numpy()
+    return tracking_error_summary(errors)
+
+
+def test_table_numbers_equal_those_recomputed_from_the_metrics(sweep, report):
+    table = report.table.set_index(["map", "method", "target_policy"])
+    assert len(table) == 2
+    for policy in POLICIES:
+        row = table.loc[("boxes", policy, "active")]
+        assert row["seeds"] == 2 and row["seed_list"] == "1 2"
+        per_seed = [_recomputed(sweep / policy / f"s{seed}") for seed in SEEDS]
+        for measure in ("te_mean_m", "te_min_m", "te_max_m"):
+            values = np.array([s[measure] for s in per_seed])
+            assert row[measure] == pytest.approx(values.mean(), rel=1e-12)
+            assert row[f"{measure[:-2]}_std_m"] == pytest.approx(values.std(), rel=1e-12)
+    # the runner's own summary agrees (one TE definition)
+    run = load_run(sweep / "gt-mi" / "s1")
+    assert run.tracking_error()["te_mean_m"] == pytest.approx(run.summary["te_mean_m"])
+    # the written CSV carries the same numbers
+    written = pd.read_csv(report.out_dir / "table.csv")
+    assert written["te_mean_m"].to_numpy() == pytest.approx(report.table["te_mean_m"], rel=1e-5)
+
+
+def test_files_exist_and_plots_are_real_images(report):
+    out = report.out_dir
+    for name in ("table.md", "table.csv", "table.tex", "runs.csv", "comparison.png"):
+        assert (out / name).stat().st_size > 100, name
+    assert r"\toprule" in (out / "table.tex").read_text()
+    assert "| boxes | gt-mi | active | 2 |" in (out / "table.md").read_text()
+    pngs = sorted(out.rglob("*.png"))
+    assert len(pngs) == 1 + 2 * len(POLICIES) * len(SEEDS)  # comparison + TE + trajectory
+    for png in pngs:
+        pixels = np.asarray(Image.open(png).convert("L"), dtype=np.float64)
+        assert min(pixels.shape) > 250, png
+        assert pixels.std() > 10, f"{png} looks blank"
+        assert (png.with_suffix(".pdf")).read_bytes().startswith(b"%PDF"), png
+    # the trajectory plot drew the buildings of the city it was given
+    traj = np.asarray(Image.open(next(out.rglob("trajectory.png"))).convert("RGB"))
+    grey = np.all(np.abs(traj.astype(int) - 0xB9) < 4, axis=-1)
+    assert grey.mean() > 0.01
+
+
+def test_cut_off_run_is_reported_up_to_its_last_complete_step(sweep, tmp_path):
+    """A run killed mid-step: no summary, metrics.csv ends in half a row, MCAP cut."""
+    crashed = tmp_path / "crashed"
+    shutil.copytree(sweep / "gt-mi" / "s1", crashed)
+    (crashed / "summary.json").unlink()
+    metrics = (crashed / "metrics.csv").read_bytes()
+    lines = metrics.splitlines(keepends=True)
+    kept = 1 + 9  # header + 9 complete steps
+    (crashed / "metrics.csv").write_bytes(b"".join(lines[:kept]) + lines[kept][:40])
+    mcap = (crashed / "episode.mcap").read_bytes()
+    (crashed / "episode.mcap").write_bytes(mcap[: len(mcap) * 2 // 3])
+
+    run = load_run(crashed)
+    assert run.steps == 9 and run.status == "crashed"
+    assert any("partial line" in w for w in run.warnings)
+    assert any("last complete step (9 steps)" in w for w in run.warnings)
+    full = pd.read_csv(sweep / "gt-mi" / "s1" / "metrics.csv")
+    errors = full[[f"error_m_{i}" for i in run.target_ids]].to_numpy()[:9]
+    assert run.tracking_error() == pytest.approx(tracking_error_summary(errors))
+    result = write_report([crashed], tmp_path / "out", plots_per_run=True)
+    assert result.per_run["steps"].tolist() == [9]
+    assert any("no summary.json" in w for w in result.warnings)
+    assert (tmp_path / "out" / "runs" / "crashed" / "tracking_error.png").exists()
+
+
+def test_folder_without_runs_is_a_clear_error(tmp_path):
+    with pytest.raises(UserError, match="no runs found"):
+        load_runs([tmp_path])
+    done = subprocess.run(
+        [sys.executable, "-m", "cli.main", "report", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        cwd=Path(__file__).parents[1],
+    )
+    assert done.returncode == 2
+    assert "error: no runs found" in done.stderr
+
+
+def test_cli_report_prints_the_table_and_compares_with_the_paper(sweep, tmp_path):
+    from cli.main import app
+
+    result = CliRunner().invoke(
+        app, ["report", str(sweep), "--out", str(tmp_path), "--compare-paper", "--no-plots"]
+    )
+    assert result.exit_code == 0, result.output
+    assert "4 runs; 6 files written" in result.output  # the table is above, sized to the tty
+    markdown = (tmp_path / "table.md").read_text()
+    assert "paper TE mean (m)" in markdown and "| boxes | gt-map | active | 2 |" in markdown
+
+
+def test_paper_table_and_comparison():
+    paper = paper_table()
+    assert len(paper) == 10 and set(paper["map"]) == {"philly_cc", "nyc_stuy"}
+    gt_mi = paper.set_index(["map", "method"]).loc[("philly_cc", "gt-mi")]
+    assert gt_mi["te_mean_m"] == 124.671 and gt_mi["te_max_std_m"] == 92.670
+    ours = pd.DataFrame(
+        [
+            {
+                "map": "philly_cc",
+                "method": "gt-mi",
+                "target_policy": "active",
+                "seeds": 3,
+                "te_mean_m": 100.0,
+                "te_mean_std_m": 1.0,
+                "te_min_m": 1.0,
+                "te_min_std_m": 0.1,
+                "te_max_m": 500.0,
+                "te_max_std_m": 9.0,
+            }
+        ]
+    )
+    both = with_paper(ours)
+    assert len(both) == 5  # our row joined, the other four Philly methods alongside
+    row = both.set_index("method").loc["gt-mi"]
+    assert row["paper_te_mean_m"] == 124.671 and row["te_mean_m"] == 100.0
+    latex = to_latex(both)
+    assert r"124.671 $\pm$ 20.088" in latex and r"100.000 $\pm$ 1.000" in latex
+
+
+def test_method_labels():
+    assert method_label({"policy": "gt-mi"}) == "gt-mi"
+    assert method_label({"policy": "nerf-mi", "nerf_steps": 2000}) == "nerf-mi:2k"
+    assert method_label({"policy": "nerf-mi", "nerf_steps": 4000}) == "nerf-mi:4k"
+    assert method_label({"policy": "nerf-mi", "nerf_pretrain": True}) == "nerf-mi:offline"
+
+
+def _archetypes(rrd: Path) -> tuple[set[str], set[str]]:
+    from rerun.chunk import RrdReader
+
+    schema = RrdReader(rrd).stream().collect().schema()
+    return set(schema.archetypes()), set(schema.entity_paths())
+
+
+def test_view_save_writes_an_rrd_rerun_loads_back(sweep, tmp_path, small_city):
+    from activescout.report.rerun_view import rerun_binary, save_rrd
+
+    rrd = save_rrd(sweep / "gt-mi" / "s2", tmp_path / "run.rrd", city=small_city)
+    archetypes, entities = _archetypes(rrd)
+    for name in (
+        "EncodedImage",
+        "Image",
+        "Points3D",
+        "Transform3D",
+        "Pinhole",
+        "Mesh3D",
+        "Scalars",
+    ):
+        assert f"rerun.archetypes.{name}" in archetypes, name
+    for entity in (
+        "/scout/camera/rgb",
+        "/scout/camera/depth",
+        "/tf",
+        "/tracking/filters",
+        "/targets/true",
+        "/world/city",
+        "/metrics/error/target_0",
+    ):
+        assert entity in entities, entity
+    verify = subprocess.run(
+        [rerun_binary(), "rrd", "verify", str(rrd)], capture_output=True, text=True
+    )
+    assert verify.returncode == 0, verify.stderr[-2000:]
+
+
+def test_cli_view_save_on_a_cut_off_run(sweep, tmp_path):
+    from cli.main import app
+
+    crashed = tmp_path / "crashed"
+    shutil.copytree(sweep / "gt-map" / "s1", crashed)
+    mcap = (crashed / "episode.mcap").read_bytes()
+    (crashed / "episode.mcap").write_bytes(mcap[: len(mcap) // 2])
+    out = tmp_path / "cut.rrd"
+    result = CliRunner().invoke(app, ["view", str(crashed), "--save", str(out)])
+    assert result.exit_code == 0, result.output
+    archetypes, _ = _archetypes(out)
+    assert {"rerun.archetypes.EncodedImage", "rerun.archetypes.Transform3D"} <= archetypes
+
+
+def test_live_sink_streams_an_episode_without_changing_it(sweep, tmp_path, small_city, monkeypatch):
+    """Wired as the lead will: the runner's recorder wrapped in a TeeRecorder."""
+    import rerun as rr
+
+    from activescout.camera import Intrinsics
+    from activescout.episode import runner
+    from activescout.report.live import RerunLiveSink, TeeRecorder
+
+    config = EpisodeConfig(policy="gt-mi", seed=1, **SHORT)
+    stream = rr.RecordingStream("activescout-test", recording_id="live")
+    stream.save(tmp_path / "live.rrd")
+    sink = RerunLiveSink(small_city, Intrinsics(64, 64, 90.0), stream=stream)
+    original = runner.EpisodeRecorder
+    monkeypatch.setattr(
+        runner, "EpisodeRecorder", lambda *a, **k: TeeRecorder(original(*a, **k), sink)
+    )
+    summary = runner.run_episode(config, tmp_path / "run", city=small_city)
+    stream.flush()
+    stream.disconnect()
+    # the same seed without the sink recorded the same episode
+    assert summary["te_mean_m"] == pytest.approx(
+        load_run(sweep / "gt-mi" / "s1").summary["te_mean_m"]
+    )
+    archetypes, entities = _archetypes(tmp_path / "live.rrd")
+    for name in (
+        "Image",
+        "DepthImage",
+        "Points3D",
+        "Transform3D",
+        "Pinhole",
+        "Mesh3D",
+        "Scalars",
+        "LineStrips3D",
+    ):
+        assert f"rerun.archetypes.{name}" in archetypes, name
+    assert {"/scout/camera/rgb", "/tracking/filters", "/planner/candidates"} <= entities
