@@ -62,6 +62,10 @@ def best_of(fn, repeats: int) -> float:
 def bench_rgbd(world: World, poses: np.ndarray, repeats: int) -> None:
     world.render(poses[0])
     ours = best_of(lambda: [world.render(p) for p in poses], repeats) / len(poses)
+    cpu_start = time.process_time()
+    for p in poses:
+        world.render(p)
+    cpu = (time.process_time() - cpu_start) / len(poses)
     lit = pyrender.Scene(ambient_light=(0.35, 0.35, 0.35), bg_color=(0.62, 0.75, 0.9, 1.0))
     lit.add(pyrender.Mesh.from_trimesh(world.city.mesh, smooth=False))
     lit.add(pyrender.DirectionalLight(intensity=3.0), pose=_look(world.sun.towards_sun))
@@ -76,9 +80,9 @@ def bench_rgbd(world: World, poses: np.ndarray, repeats: int) -> None:
 
     lit_renders()
     base = best_of(lit_renders, repeats) / len(poses)
-    print(f"RGB-D {k.width_px}x{k.height_px}: {1 / ours:.1f} frames/s ({1e3 * ours:.1f} ms; "
-          f"target >= {FPS_TARGET:.0f}); pyrender lit baseline {1 / base:.1f} frames/s; "
-          f"ratio {base / ours:.1f}x")
+    print(f"RGB-D {k.width_px}x{k.height_px}: {1 / ours:.1f} frames/s ({1e3 * ours:.1f} ms "
+          f"wall, {1e3 * cpu:.1f} ms CPU; target >= {FPS_TARGET:.0f}); pyrender lit baseline "
+          f"{1 / base:.1f} frames/s; ratio {base / ours:.1f}x")
 
 
 def _look(direction: np.ndarray) -> np.ndarray:
@@ -113,6 +117,9 @@ def bench_turn(world: World, poses: np.ndarray, baseline_views: int, sample: int
     n_views = 4 * len(poses)
     world.visible_cells_turn(poses[:2])  # warm up
     ours = best_of(lambda: world.visible_cells_turn(poses), repeats)
+    cpu_start = time.process_time()
+    world.visible_cells_turn(poses)
+    cpu = time.process_time() - cpu_start  # all threads of this process: robust to load
     # The baseline on the first candidates' turns: rays to a sample of each view's in-view
     # cells, timed and scaled by the view's in-view count (ray cost is per ray).
     views = yaw_turn(poses[:max(1, -(-baseline_views // 4))], 4).reshape(-1, 5)
@@ -131,10 +138,11 @@ def bench_turn(world: World, poses: np.ndarray, baseline_views: int, sample: int
         picked.append(chosen)
     per_view = baseline_s / len(views)
     baseline = per_view * n_views
-    print(f"yaw-turn union, {len(poses)} candidates x 4 headings: {ours:.2f} s "
-          f"(target < {TURN_TARGET_S:.0f} s); per-cell trimesh ray casts {per_view:.1f} s per "
-          f"view (timed on {sum(map(len, picked))} rays of {len(views)} views, scaled to their "
-          f"in-view cells) -> {baseline:.0f} s for {n_views} views; ratio {baseline / ours:.0f}x")
+    print(f"yaw-turn union, {len(poses)} candidates x 4 headings: {ours:.2f} s wall, "
+          f"{cpu:.2f} s CPU (target < {TURN_TARGET_S:.0f} s); per-cell trimesh ray casts "
+          f"{per_view:.1f} s per view (timed on {sum(map(len, picked))} rays of {len(views)} "
+          f"views, scaled to their in-view cells) -> {baseline:.0f} s for {n_views} views; "
+          f"ratio {baseline / ours:.0f}x")
     print(f"  {'px':>4} {'union s':>8} {'agree (in-view sample)':>23} {'IoU of visible':>15}")
     for px in sizes:
         kk = world.intrinsics.scaled(px)

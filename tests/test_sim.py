@@ -207,7 +207,7 @@ def test_bundled_city_visible_from_above_and_street(philly):
     behind = philly.visible_cells(pose)
     assert behind.sum() < 0.1 * above.sum()
     # Cells under buildings taller than the targets' altitude are hidden, up to those
-    # within half a (3 m) visibility pixel of a roof edge; cells on 3 m sheds are seen.
+    # within half a (2.3 m) visibility pixel of a roof edge; cells on 3 m sheds are seen.
     tall = city.heights.top_at(city.grid.centres_m) > city.scene.target_altitude_m + 1.0
     assert (above & tall).sum() <= 0.03 * above.sum()
 
@@ -234,15 +234,15 @@ def _facing_a_wall(world):
 
 
 def test_bundled_city_agrees_with_ray_casts(philly):
-    rng = np.random.default_rng(5)
+    rng = np.random.default_rng(6)
     poses = []
-    while len(poses) < 4:
-        p = np.array([rng.uniform(-700, 700), rng.uniform(-400, 400), rng.uniform(50, 150),
-                      rng.uniform(-180, 180), rng.uniform(-70, -30)])
+    while len(poses) < 6:
+        p = np.array([rng.uniform(-700, 700), rng.uniform(-400, 400), rng.uniform(60, 150),
+                      rng.uniform(-180, 180), rng.uniform(-85, -40)])
         if philly.is_free(p[:3]):
             poses.append(p)
-    agreement, seen = _agreement(philly, np.array(poses), 60, rng)
-    assert seen > 10
+    agreement, seen = _agreement(philly, np.array(poses), 50, rng)
+    assert seen > 50  # of 300 sampled in-view cells
     assert agreement > 0.98
 
 

@@ -29,10 +29,11 @@ from activescout.sim.visibility import DEFAULT_TOLERANCE_M, visible_in_depth
 
 #: Sky colour of RGB renders (RGBA, 0-1).
 SKY_RGBA = (0.62, 0.75, 0.90, 1.0)
-#: Side of the default low-resolution visibility render (px). On the bundled cities 96 px
-#: agrees with per-cell ray casts on 98.7-99.5 % of in-view cells (64 px: 97.9-99 %,
-#: 128 px: 99.2-99.8 %) and keeps the yaw-turn union of 100 candidates under 3 s.
-VISIBILITY_PX = 96
+#: Side of the default low-resolution visibility render (px). On the bundled cities 128 px
+#: agrees with per-cell ray casts on 99.2-99.8 % of in-view cells (96 px: 98.0-99.5 %,
+#: 64 px: 97.9-99 %); a view costs ~3 ms of fixed work plus ~1 ms per 64 x 64 pixels,
+#: so the yaw-turn union of 100 candidates stays under 3 s.
+VISIBILITY_PX = 128
 ZNEAR_M = 0.5
 _FLAGS_RGB = pyrender.RenderFlags.FLAT  # lighting is baked into the vertex colours
 # SEG disables multisampling, so every depth sample lies at its pixel centre, matching
