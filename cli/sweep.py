@@ -19,6 +19,7 @@ from activescout.sweep import (
     prepare_maps,
     report_sweep,
     run_sweep,
+    stop_on_sigterm,
 )
 
 
@@ -111,7 +112,8 @@ def _run_with_progress(spec, out, runner, runs, console):
             bar.update(task, completed=counts.finished, done=counts.done + counts.skipped,
                        running=counts.running, failed=counts.failed)
 
-        return run_sweep(spec, out, runner, runs=runs, on_update=update)
+        with stop_on_sigterm():
+            return run_sweep(spec, out, runner, runs=runs, on_update=update)
 
 
 def register(app: typer.Typer) -> None:

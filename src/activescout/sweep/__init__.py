@@ -14,6 +14,7 @@ from activescout.sweep.driver import (
     report_function,
     report_sweep,
     run_sweep,
+    stop_on_sigterm,
 )
 from activescout.sweep.executors import (
     EXECUTORS,
@@ -58,4 +59,5 @@ __all__ = [
     "report_function",
     "report_sweep",
     "run_sweep",
+    "stop_on_sigterm",
 ]

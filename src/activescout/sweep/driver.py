@@ -11,10 +11,13 @@ from __future__ import annotations
 
 import json
 import shutil
+import signal
+import threading
 import time
 from collections import deque
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, wait
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -26,6 +29,7 @@ from activescout.sweep.worker import RunJob, record_outcome
 
 MANIFEST = "sweep.json"
 REPORT_DIR = "report"
+WAIT_S = 0.5
 MANIFEST_VERSION = 1
 
 
@@ -105,17 +109,24 @@ def run_sweep(
     in_flight: dict[Future, RunSpec] = {}
     try:
         while queue or in_flight:
-            while queue and len(in_flight) < executor.slots:
-                run = queue.popleft()
-                _clear(out_dir / run.name)
-                in_flight[executor.submit(_job(run, out_dir))] = run
-                manifest.start(run.name)
-            counts.running = len(in_flight)
-            manifest.write()
-            _notify(on_update, counts)
-            done, _ = wait(in_flight, return_when=FIRST_COMPLETED)
+            if queue and len(in_flight) < executor.slots:
+                while queue and len(in_flight) < executor.slots:
+                    run = queue.popleft()
+                    _clear(out_dir / run.name)
+                    in_flight[executor.submit(_job(run, out_dir))] = run
+                    manifest.start(run.name)
+                counts.running = len(in_flight)
+                manifest.write()
+                _notify(on_update, counts)
+            # short waits: a Ctrl-C delivered to another thread (Ray's) only runs its
+            # Python handler once the main thread is back in the interpreter
+            done, _ = wait(in_flight, timeout=WAIT_S, return_when=FIRST_COMPLETED)
             for future in done:
                 _record(result, manifest, in_flight.pop(future), future)
+            if done:
+                counts.running = len(in_flight)
+                manifest.write()
+                _notify(on_update, counts)
     except KeyboardInterrupt:
         executor.interrupt()
         done, _ = wait(in_flight, timeout=60)
@@ -131,6 +142,23 @@ def run_sweep(
     counts.running = 0
     _notify(on_update, counts)
     return result
+
+
+@contextmanager
+def stop_on_sigterm():
+    """Within: SIGTERM (a scheduler's or `kill`'s stop) stops the sweep as Ctrl-C does."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt
 
 
 def _job(run: RunSpec, out_dir: Path) -> RunJob:

@@ -48,12 +48,16 @@ def execute(job: RunJob, runner: Runner | None = None) -> dict:
     """Run one job; return its summary (status complete / failed / interrupted)."""
     from activescout.episode.config import EpisodeConfig
 
-    global _stop_requested
+    global _running, _stop_requested
     _stop_requested = False
     set_torch_threads(job.threads)
     run_dir = Path(job.run_dir)
     try:
-        return (runner or episode_runner)(EpisodeConfig(**job.config), run_dir)
+        _running = True
+        try:
+            return (runner or episode_runner)(EpisodeConfig(**job.config), run_dir)
+        finally:
+            _running = False
     except KeyboardInterrupt:
         return _recorded(job, run_dir, "interrupted")
     except Exception as exc:  # a failing run is recorded and must not stop the others
@@ -65,12 +69,16 @@ def execute(job: RunJob, runner: Runner | None = None) -> dict:
 
 
 def request_stop(signum=None, frame=None) -> None:
-    """Signal handler of the workers: stop the running episode as if by Ctrl-C."""
+    """SIGTERM handler of the local workers: stop the running episode as Ctrl-C would.
+    Between runs it does nothing (the pool's shutdown ends an idle worker), so a stop
+    never lands in the pool's own code sending a result back."""
     global _stop_requested
-    _stop_requested = True
-    raise KeyboardInterrupt
+    if _running:
+        _stop_requested = True
+        raise KeyboardInterrupt
 
 
+_running = False
 _stop_requested = False
 
 
@@ -95,6 +103,8 @@ def record_outcome(run_dir: Path, identity: dict, status: str, error: str = "") 
         summary = json.loads(path.read_text())
     except (OSError, ValueError):
         summary = {"steps": 0, "wall_s": 0.0, **identity}
+    if summary.get("status") == "complete":
+        return summary  # the run got to its end before the stop or the crash: it stands
     summary["status"] = status
     if error:
         summary["error"] = error
