@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import csv
 import os
+import resource
 import tempfile
 import time
 from pathlib import Path
@@ -105,6 +106,14 @@ def baseline(folders: list[Path]) -> list[float]:
     return out
 
 
+def _cpu_s() -> float:
+    own, kids = (
+        resource.getrusage(resource.RUSAGE_SELF),
+        resource.getrusage(resource.RUSAGE_CHILDREN),
+    )
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--runs", type=int, default=30)
@@ -129,11 +138,13 @@ def main() -> None:
         t_tables = time.perf_counter() - t0
         ours = [r.tracking_error()["te_mean_m"] for r in runs]
         assert np.allclose(sorted(base), sorted(ours)), "baseline and report disagree"
+        cpu0 = _cpu_s()
         t0 = time.perf_counter()
         report = write_report(
             [root], Path(tmp) / "out", plots_per_run=not args.no_plots, jobs=args.jobs
         )
         t_report = time.perf_counter() - t0
+        cpu_report = _cpu_s() - cpu0
     print(f"{args.runs} runs x {args.steps} steps, {len(table)} table rows")
     print(f"baseline (csv module, Python loop): {t_base:6.2f} s")
     print(
@@ -143,6 +154,10 @@ def main() -> None:
     print(
         f"whole report ({len(report.files)} files):        {t_report:6.2f} s   "
         f"(budget 60 s: {t_report / 60:.2f} of it)"
+    )
+    print(
+        f"  CPU time of the whole report (this process + workers): {cpu_report:.1f} s; "
+        f"load average now {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores"
     )
 
 
