@@ -108,8 +108,9 @@ def bench_one_pose(world: World, poses: np.ndarray, repeats: int) -> None:
     beyond_s = best_of(compare, repeats) / len(poses)
     whole_s = best_of(lambda: world.visible_cells(poses), repeats) / len(poses)
     print(f"visible_cells, one pose ({len(points)} cells, {k.width_px}x{k.height_px} depth): "
-          f"{1e3 * whole_s:.2f} ms = render {1e3 * render_s:.2f} ms + {1e3 * beyond_s:.2f} ms "
-          f"beyond it (target < {BEYOND_RENDER_MS:.0f} ms)")
+          f"{1e3 * whole_s:.2f} ms in all; its depth render alone {1e3 * render_s:.2f} ms; "
+          f"projection + compare {1e3 * beyond_s:.2f} ms beyond the render "
+          f"(target < {BEYOND_RENDER_MS:.0f} ms)")
 
 
 def bench_turn(world: World, poses: np.ndarray, baseline_views: int, sample: int,
