@@ -302,3 +302,33 @@ def test_render_cli_writes_rgb_and_depth(tmp_path, monkeypatch):
         result = runner.invoke(app, ["render", "--map", "clibox", "--out", str(out), *args])
         assert isinstance(result.exception, UserError), args
         assert message in str(result.exception)
+
+
+def _python(code: str, **env: str):
+    import os
+    import subprocess
+    import sys
+
+    environment = {k: v for k, v in os.environ.items() if k != "PYOPENGL_PLATFORM"}
+    environment.update(env)
+    return subprocess.run([sys.executable, "-c", code], env=environment, capture_output=True,
+                          text=True, timeout=120)
+
+
+def test_headless_platform_is_chosen_before_pyrender():
+    done = _python("import activescout.sim.headless as h, os; "
+                   "print(h.PLATFORM, os.environ['PYOPENGL_PLATFORM'])")
+    assert done.returncode == 0, done.stderr
+    platform, env_value = done.stdout.split()
+    assert platform == env_value and platform in ("egl", "osmesa")
+
+
+def test_missing_headless_library_names_the_debian_package():
+    import ctypes.util
+
+    if ctypes.util.find_library("OSMesa"):
+        pytest.skip("OSMesa is installed here, so it cannot be missing")
+    done = _python("from activescout.sim import World", PYOPENGL_PLATFORM="osmesa")
+    assert done.returncode != 0
+    last = done.stderr.strip().splitlines()[-1]
+    assert "HeadlessGLError" in last and "apt-get install libosmesa6" in last

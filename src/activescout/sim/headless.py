@@ -52,9 +52,21 @@ def choose_platform() -> str:
     )
 
 
+def _missing(platform: str, exc: BaseException) -> HeadlessGLError:
+    other = "osmesa" if platform == "egl" else "egl"
+    return HeadlessGLError(
+        f"headless OpenGL through {platform} failed ({exc.__class__.__name__}: {exc}); "
+        f"install it with `apt-get install {PLATFORM_PACKAGES.get(platform, platform)}`, or "
+        f"run with {PLATFORM_ENV}={other} after `apt-get install {PLATFORM_PACKAGES[other]}`"
+    )
+
+
 PLATFORM = choose_platform()
 
-import pyrender  # noqa: E402  (must follow choose_platform)
+try:
+    import pyrender  # must follow choose_platform: PyOpenGL loads its library on import
+except (ImportError, OSError) as _exc:
+    raise _missing(PLATFORM, _exc) from _exc
 
 _renderer: pyrender.OffscreenRenderer | None = None
 
@@ -70,12 +82,7 @@ def shared_renderer(width_px: int, height_px: int) -> pyrender.OffscreenRenderer
         try:
             _renderer = pyrender.OffscreenRenderer(width_px, height_px)
         except Exception as exc:  # pyrender raises bare errors from EGL / OSMesa
-            other = "osmesa" if PLATFORM == "egl" else "egl"
-            raise HeadlessGLError(
-                f"could not start headless OpenGL through {PLATFORM} ({exc.__class__.__name__}: "
-                f"{exc}); install {PLATFORM_PACKAGES.get(PLATFORM, PLATFORM)} or run with "
-                f"{PLATFORM_ENV}={other} after `apt-get install {PLATFORM_PACKAGES[other]}`"
-            ) from exc
+            raise _missing(PLATFORM, exc) from exc
     if (_renderer.viewport_width, _renderer.viewport_height) != (width_px, height_px):
         _renderer.viewport_width = width_px
         _renderer.viewport_height = height_px
