@@ -262,8 +262,8 @@ def prepare_maps(names: tuple[str, ...], log: Callable[[str], None] | None = Non
 
 
 def report_sweep(result: SweepResult):
-    """`activescout report` on the runs of this sweep (not on stray folders in its
-    output folder), into ``OUT/report/``; None when no run recorded any step.
+    """`activescout report` on the complete runs of this sweep (not on stray folders in
+    its output folder), into ``OUT/report/``; None when no run is complete.
 
     REPORT HOOK: `activescout.report` is being built alongside this package; while it
     is missing the sweep ends without a report (and tests/test_sweep.py skips its check).
@@ -271,7 +271,10 @@ def report_sweep(result: SweepResult):
     write_report = report_function()
     if write_report is None:
         return None
-    folders = [d for d in result.run_dirs if (d / rf.METRICS).is_file()]
+    # complete runs only: a failed run's partial steps would skew Table II (the sweep
+    # lists the failures itself)
+    folders = [result.out_dir / name for name, s in result.summaries.items()
+               if s.get("status") == "complete"]
     if not folders:
         return None
     return write_report(folders, out_dir=result.out_dir / REPORT_DIR)
