@@ -49,7 +49,20 @@ def run(
     run_dir: Path = typer.Option(
         None, help="Run folder. [default: runs/MAP-POLICY-TARGETS-sSEED-TIME]"
     ),
+    nerf_steps: int = typer.Option(
+        None,
+        help="NeRF training steps after the survey and each planning step (4000: the "
+        "paper's NeRF:4k). [default: the profile's]",
+    ),
+    nerf_profile: str = typer.Option(None, help="NeRF profile: cpu-fast, paper or tiny."),
+    device: str = typer.Option(None, help="Where the NeRF trains: auto, cpu or cuda."),
     force: bool = typer.Option(False, help="Replace an existing run folder."),
+    live: bool = typer.Option(False, help="Also stream the run to a Rerun viewer."),
+    live_address: str = typer.Option(
+        None,
+        help="Rerun viewer to stream to, e.g. rerun+http://127.0.0.1:9876/proxy "
+        "[default: spawn one]",
+    ),
 ) -> None:
     """Simulate one episode: survey, then planning steps of control steps, all recorded."""
     values = load_config_file(config_file) if config_file else {}
@@ -68,6 +81,9 @@ def run(
         detect_prob=detect_prob,
         kernel=kernel,
         record_images=record_images,
+        nerf_steps=nerf_steps,
+        nerf_profile=nerf_profile,
+        device=device,
     )
     config = EpisodeConfig().override(**values).override(**flags)
     folder = run_dir or default_run_dir(
@@ -93,6 +109,8 @@ def run(
             config,
             folder,
             force=force,
+            live=live,
+            live_address=live_address,
             progress=lambda step, total, te: bar.update(task, completed=step, te=te),
         )
     console.print(

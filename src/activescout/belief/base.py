@@ -48,3 +48,13 @@ class SceneBelief(ABC):
     def update(self) -> dict[str, float]:
         """Between planning steps: learn from what was observed. Returns metrics."""
         return {}
+
+    def snapshot(self, pose: np.ndarray) -> dict[str, np.ndarray]:
+        """What the belief shows of the scene, for the recording: e.g. ``rgb`` and
+        ``depth_m`` rendered at ``pose``, ``occupied_m`` points. Empty for the known map."""
+        return {}
+
+    def save(self, folder) -> None:
+        """Write the learned state (a checkpoint) into the run folder; nothing to save for
+        the known map."""
+        return None

@@ -44,8 +44,16 @@ class EpisodeConfig:
     particles: int = 10
     lambda_: float = 10.0
     choice: str = ""  # "" = the policy's own rule: proportional for MI, argmax for MAP
-    visibility_px: int = 64  # resolution of the depth renders that score candidate views
+    # resolution of the depth renders that decide which cells a view sees; 0 = the
+    # simulator's default (sim.world.VISIBILITY_PX, chosen by its agreement with ray casts)
+    visibility_px: int = 0
     n_yaws: int = 4
+    # NeRF scout (nerf-mi / nerf-map)
+    nerf_profile: str = "cpu-fast"
+    nerf_steps: int = 0  # training steps after the survey and each planning step; 0 = profile's
+    device: str = "auto"  # auto, cpu or cuda
+    scoring_px: int = 16  # resolution of the ensemble renders that score candidate views
+    nerf_render_px: int = 80  # resolution of the NeRF view recorded at each planning step
     # recording
     record_images: bool = True
 
@@ -72,7 +80,6 @@ class EpisodeConfig:
             "particles",
             "width_px",
             "height_px",
-            "visibility_px",
             "n_yaws",
             "seen_reset_every",
         ):
@@ -90,6 +97,12 @@ class EpisodeConfig:
         _require(
             0 <= self.turn_steps < self.control_steps,
             f"turn_steps must be in [0, control_steps), got {self.turn_steps}",
+        )
+        _require(self.visibility_px >= 0, f"--visibility-px must be >= 0, got {self.visibility_px}")
+        _require(self.nerf_steps >= 0, f"--nerf-steps must be >= 0, got {self.nerf_steps}")
+        _require(
+            self.device in ("auto", "cpu", "cuda") or self.device.startswith("cuda:"),
+            f"unknown device {self.device!r}; use auto, cpu or cuda",
         )
         _require(self.lambda_ >= 0, f"--lambda must be non-negative, got {self.lambda_}")
 

@@ -58,7 +58,11 @@ class Episode:
         self.rng = np.random.default_rng(config.seed)
         self.intrinsics = Intrinsics(config.width_px, config.height_px, config.hfov_deg)
         self.world = World(city, self.intrinsics)
-        vis = self.intrinsics.scaled(config.visibility_px)
+        vis = (
+            self.intrinsics.scaled(config.visibility_px)
+            if config.visibility_px
+            else self.world.visibility_intrinsics
+        )
         self.visibility_intrinsics = vis
         self.belief = belief or GroundTruthMap(self.world, vis, config.n_yaws)
         self.tracker = MultiTargetTracker(
@@ -157,6 +161,9 @@ class Episode:
                 rng=self.rng,
             )
             poses = self._clear_of_buildings(trajectory.poses)
+        self.recorder.belief_snapshot(
+            self.state.step, self.state.pose, self.belief.snapshot(self.state.pose)
+        )
         self.recorder.planning_step(
             self.state.step,
             self.state.planning_step,

@@ -181,6 +181,13 @@ class EpisodeRecorder:
             **{f"belief_{k}": belief_metrics.get(k, np.nan) for k in self._belief_names},
         }
 
+    def belief_snapshot(self, step: int, pose: np.ndarray, snapshot: dict) -> None:
+        """The belief's view of the scene (NeRF render at the scout's pose, occupancy)."""
+        if "rgb" in snapshot:
+            self.log.camera(step, pose, snapshot["rgb"], snapshot["depth_m"], prefix="/nerf")
+        if "occupied_m" in snapshot:
+            self.log.points("/nerf/occupied", step, snapshot["occupied_m"])
+
     def warn(self, step: int, message: str) -> None:
         self.warnings.append(f"step {step}: {message}")
         self.log.text(step, message, level=3)

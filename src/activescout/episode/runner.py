@@ -24,6 +24,8 @@ def run_episode(
     force: bool = False,
     progress: ProgressFn | None = None,
     city: CityMap | None = None,
+    live: bool = False,
+    live_address: str | None = None,
 ) -> dict:
     """Run one episode, recording into ``run_dir``; returns the summary.
 
@@ -31,11 +33,12 @@ def run_episode(
     input leaves nothing behind. Once running, an error or Ctrl-C still closes the log
     (a valid MCAP with every completed step) and writes a summary saying what happened.
     ``city`` overrides the map named in the config (tests pass a synthetic city).
+    ``live`` also streams the run to a Rerun viewer (spawned, or at ``live_address``).
     """
     city = city or _load_map(config.map)
-    belief = _belief(config)
+    belief = _belief(config, city)
     run_dir = rf.prepare_run_dir(run_dir, force)
-    rf.write_json(run_dir / rf.CONFIG, _resolved_config(config))
+    rf.write_json(run_dir / rf.CONFIG, _resolved_config(config, belief))
     intrinsics = Intrinsics(config.width_px, config.height_px, config.hfov_deg)
     recorder = EpisodeRecorder(
         EpisodeLog(run_dir / rf.LOG, intrinsics),
@@ -46,10 +49,16 @@ def run_episode(
         config.record_images,
         belief_metrics=getattr(belief, "metric_names", ()),
     )
+    if live:
+        from activescout.report.live import RerunLiveSink, TeeRecorder  # rerun: on use only
+
+        sink = RerunLiveSink(city, intrinsics, address=live_address, recording_id=run_dir.name)
+        recorder = TeeRecorder(recorder, sink)
     episode = Episode(config, city, recorder, belief=belief, progress=progress)
     started, status, error = time.perf_counter(), "failed", ""
     try:
         episode.run()
+        episode.belief.save(run_dir)
         status = "complete"
     except KeyboardInterrupt:
         status = "interrupted"
@@ -71,16 +80,17 @@ def _load_map(name: str) -> CityMap:
         raise UserError(str(exc.args[0])) from exc
 
 
-def _belief(config: EpisodeConfig):
+def _belief(config: EpisodeConfig, city: CityMap):
     if not config.uses_nerf:
         return None  # the episode builds the ground-truth belief over its own world
-    raise UserError(
-        f"policy {config.policy!r} needs the NeRF scout, which is not built yet; "
-        "use gt-mi or gt-map"
-    )
+    from activescout.belief.nerf import nerf_belief_for  # torch: loaded only when used
+
+    return nerf_belief_for(config, city)
 
 
-def _resolved_config(config: EpisodeConfig) -> dict:
+def _resolved_config(config: EpisodeConfig, belief) -> dict:
+    if belief is not None and not config.nerf_steps:
+        config = config.override(nerf_steps=belief.steps_per_phase)  # the profile's
     return {
         "config": config.to_dict(),
         "depth": {"kind": DEPTH_KIND, "sky_m": SKY_DEPTH_M},

@@ -90,11 +90,16 @@ class EpisodeLog:
         depth_m: np.ndarray,
         prefix: str = "/scout/camera",
     ) -> None:
-        """RGB (PNG), z-depth (32FC1, metres; 0 = sky), calibration and the camera frame."""
+        """RGB (PNG), z-depth (32FC1, metres; 0 = sky); for the scout's own camera also
+        its calibration and frame. Other image sources (the NeRF's renders, at their own
+        resolution) get a frame of their own so viewers do not project them through the
+        scout camera's calibration."""
         stamp = _stamp(step)
+        own_camera = prefix == "/scout/camera"
+        frame = CAMERA if own_camera else prefix.strip("/").replace("/", "_")
         self.write(
             f"{prefix}/rgb",
-            CompressedImage(timestamp=stamp, frame_id=CAMERA, data=_png(rgb), format="png"),
+            CompressedImage(timestamp=stamp, frame_id=frame, data=_png(rgb), format="png"),
             step,
         )
         depth = (np.round(depth_m / DEPTH_QUANTUM_M) * DEPTH_QUANTUM_M).astype("<f4")
@@ -103,7 +108,7 @@ class EpisodeLog:
             f"{prefix}/depth",
             RawImage(
                 timestamp=stamp,
-                frame_id=CAMERA,
+                frame_id=frame,
                 width=w,
                 height=h,
                 encoding="32FC1",
@@ -112,7 +117,7 @@ class EpisodeLog:
             ),
             step,
         )
-        if prefix == "/scout/camera":
+        if own_camera:
             self.write(f"{prefix}/calibration", self._calibration(stamp), step)
             self.transform(step, pose)
 
@@ -152,7 +157,7 @@ class EpisodeLog:
             PointCloud(
                 timestamp=_stamp(step),
                 frame_id=WORLD,
-                pose={"orientation": {"w": 1.0}},
+                pose={"position": {}, "orientation": {"w": 1.0}},  # full pose: viewers need both
                 point_stride=4 * len(columns),
                 fields=[
                     PackedElementField(name=n, offset=4 * i, type=_F32)

@@ -107,11 +107,11 @@ class Run:
 def method_label(config: dict) -> str:
     """The method a run used, as the table names it: the scout policy, plus the NeRF
     variant when the config names one (``nerf_steps`` training steps per phase,
-    ``nerf_pretrain`` for the offline-pretrained NeRF): e.g. ``nerf-mi:2k``."""
+    ``pretrain_steps`` > 0 for the offline-pretrained NeRF): e.g. ``nerf-mi:2k``."""
     policy = str(config.get("policy", "?"))
     if not policy.startswith("nerf"):
         return policy
-    if config.get("nerf_pretrain"):
+    if config.get("pretrain_steps"):
         return f"{policy}:offline"
     steps = config.get("nerf_steps")
     if isinstance(steps, int | float) and steps > 0:

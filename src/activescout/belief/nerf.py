@@ -1,0 +1,196 @@
+"""`NerfBelief`: the scout knows only what its online NeRF ensemble learned.
+
+- Views are scored by the scene predictive information of the ensemble's renders at
+  a low resolution (:mod:`activescout.belief.information`).
+- A filter cell is visible from a pose when it is in the field of view of the yaw turn
+  and the segment from the camera to it crosses no occupied voxel of the NeRF's
+  occupancy grid (the paper: "if any voxel along this ray has a NeRF volume density
+  above a threshold, the particle is unobservable"). The grid counts space no camera
+  has seen as occupied, so the scout does not assume it can see through the unknown.
+- Free space for planning is the same grid: a point is free when its voxel is empty
+  (seen, and the field puts no density there), below the altitude cap and above ground.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from activescout.belief.base import SceneBelief
+from activescout.belief.information import scene_information_terms
+from activescout.camera import Intrinsics, yaw_turn
+from activescout.errors import UserError
+from activescout.maps.grid import FilterGrid
+from activescout.maps.scene import SceneParams
+from activescout.nerf import NerfEnsemble, NonFiniteLossError
+from activescout.sim.visibility import in_view
+
+#: Particles closer than this share one occlusion test (their yaw-turn FOV stays exact):
+#: ten particles of a candidate scatter ~10 m, far below the scale of what occludes.
+OCCLUSION_SNAP_M = 20.0
+CLEARANCE_M = 5.0
+SEGMENT_CHUNK = 1 << 21  # samples per chunk of the occlusion march (memory bound)
+MAX_OCCUPIED_POINTS = 50_000  # per recorded snapshot of the occupancy grid
+CHECKPOINT = "nerf.pt"
+
+
+class NerfBelief(SceneBelief):
+    name = "nerf"
+    metric_names = ("loss", "psnr_db", "train_s", "images")
+
+    def __init__(
+        self,
+        nerf: NerfEnsemble,
+        scene: SceneParams,
+        grid: FilterGrid,
+        steps_per_phase: int,
+        scoring_intrinsics: Intrinsics,
+        n_yaws: int = 4,
+        psnr_views: int = 20,
+        snapshot_intrinsics: Intrinsics | None = None,
+    ) -> None:
+        self.nerf = nerf
+        self.scene = scene
+        self.steps_per_phase = int(steps_per_phase)
+        self.scoring_intrinsics = scoring_intrinsics
+        self.n_yaws = n_yaws
+        self.psnr_views = psnr_views
+        self.snapshot_intrinsics = snapshot_intrinsics or scoring_intrinsics
+        self.cell_points_m = grid.points_at(scene.target_altitude_m)
+        self.last_renders: dict[str, np.ndarray] = {}
+
+    # -- learning ---------------------------------------------------------------------
+    def observe(self, rgb: np.ndarray, depth_m: np.ndarray, pose: np.ndarray) -> None:
+        self.nerf.observe(rgb, depth_m, pose)
+
+    def update(self) -> dict[str, float]:
+        t0 = time.perf_counter()
+        try:
+            stats = self.nerf.train(self.steps_per_phase)
+        except NonFiniteLossError as exc:
+            raise UserError(
+                f"NeRF training diverged ({exc}); the run stopped, its recording "
+                "keeps every completed step"
+            ) from exc
+        train_s = time.perf_counter() - t0
+        loss = float(stats.get("loss", np.nan))
+        return {
+            "loss": loss,
+            "psnr_db": self.nerf.psnr(self.psnr_views),
+            "train_s": train_s,
+            "images": float(self.nerf.n_images),
+        }
+
+    def snapshot(self, pose: np.ndarray) -> dict[str, np.ndarray]:
+        """The ensemble-mean render at ``pose`` and a sample of the occupied, seen voxels
+        (what the visibility test treats as solid)."""
+        view = self.nerf.render(pose, self.snapshot_intrinsics)
+        rgb = (np.clip(view["rgb_mean"], 0, 1) * 255).astype(np.uint8)
+        grid = self.nerf.occupancy
+        solid = torch.nonzero(grid.fine & grid.seen).squeeze(1)
+        if len(solid) > MAX_OCCUPIED_POINTS:
+            solid = solid[:: len(solid) // MAX_OCCUPIED_POINTS + 1]
+        dims = torch.as_tensor(grid.dims, device=grid.device)
+        ijk = torch.stack(
+            [solid % dims[0], (solid // dims[0]) % dims[1], solid // (dims[0] * dims[1])], dim=-1
+        ).float()
+        centres = (grid.lo + (ijk + 0.5) * grid.cell).cpu().numpy()
+        return {"rgb": rgb, "depth_m": view["depth_mean"].astype(np.float32), "occupied_m": centres}
+
+    def save(self, folder) -> None:
+        self.nerf.save(Path(folder) / CHECKPOINT)
+
+    # -- scene information --------------------------------------------------------------
+    def scene_information(self, poses: np.ndarray) -> dict[str, np.ndarray]:
+        renders = self.nerf.render_batch(np.asarray(poses), self.scoring_intrinsics)
+        members_first = {
+            k: np.moveaxis(renders[k], 1, 0)
+            for k in ("rgb", "rgb_var", "depth", "depth_var", "opacity")
+        }
+        return scene_information_terms(members_first)
+
+    # -- visibility and free space ------------------------------------------------------
+    def visible_cells_turn(self, poses: np.ndarray) -> np.ndarray:
+        poses = np.asarray(poses, dtype=np.float64).reshape(-1, 5)
+        in_fov = self._in_fov_turn(poses)
+        snapped, which = np.unique(
+            np.round(poses[:, :3] / OCCLUSION_SNAP_M), axis=0, return_inverse=True
+        )
+        clear = self.clear_lines(snapped * OCCLUSION_SNAP_M, self.cell_points_m)
+        return (in_fov & clear[which.ravel()]).astype(np.float64)
+
+    def _in_fov_turn(self, poses: np.ndarray) -> np.ndarray:
+        turned = yaw_turn(poses, self.n_yaws)
+        out = np.zeros((len(poses), len(self.cell_points_m)), dtype=bool)
+        for i, views in enumerate(turned):  # a handful of poses; cells are vectorised
+            for view in views:
+                out[i] |= in_view(self.cell_points_m, view, self.scoring_intrinsics)[0]
+        return out
+
+    @torch.no_grad()
+    def clear_lines(self, origins_m: np.ndarray, targets_m: np.ndarray) -> np.ndarray:
+        """(O, T) bool: no occupied voxel on the segment from each origin to each target,
+        sampled every half voxel and stopping one voxel short of the target."""
+        grid = self.nerf.occupancy
+        step_m = 0.5 * float(grid.cell.min())
+        origins = torch.as_tensor(origins_m, dtype=torch.float32, device=grid.device)
+        targets = torch.as_tensor(targets_m, dtype=torch.float32, device=grid.device)
+        out = torch.ones(len(origins), len(targets), dtype=torch.bool, device=grid.device)
+        for i, origin in enumerate(origins):
+            delta = targets - origin
+            length = delta.norm(dim=-1)
+            n = int(torch.ceil(length.max() / step_m)) + 1
+            t = torch.arange(n, device=grid.device, dtype=torch.float32) * step_m
+            for lo in range(0, len(targets), max(1, SEGMENT_CHUNK // n)):
+                sl = slice(lo, lo + max(1, SEGMENT_CHUNK // n))
+                frac = t[None, :] / length[sl, None].clamp(min=1e-6)
+                keep = t[None, :] < (length[sl, None] - 2 * step_m)
+                points = origin + frac[..., None] * delta[sl, None, :]
+                blocked = grid.query_fine(points) & keep
+                out[i, sl] = ~blocked.any(dim=1)
+        return out.cpu().numpy()
+
+    def is_free(self, points_m: np.ndarray) -> np.ndarray:
+        points_m = np.asarray(points_m, dtype=np.float64)
+        grid = self.nerf.occupancy
+        pts = torch.as_tensor(points_m.reshape(-1, 3), dtype=torch.float32, device=grid.device)
+        flat, inside = grid.cell_index(pts)
+        empty = (~grid.fine[flat] & inside).cpu().numpy().reshape(points_m.shape[:-1])
+        z = points_m[..., 2]
+        return empty & (z >= CLEARANCE_M) & (z <= self.scene.altitude_cap_m)
+
+    def segment_free(self, start_m: np.ndarray, end_m: np.ndarray) -> np.ndarray:
+        start_m, end_m = np.broadcast_arrays(np.asarray(start_m, float), np.asarray(end_m, float))
+        longest = float(np.max(np.linalg.norm(end_m - start_m, axis=-1), initial=0.0))
+        step_m = 0.5 * float(self.nerf.occupancy.cell.min())
+        t = np.linspace(0.0, 1.0, max(2, int(np.ceil(longest / step_m)) + 1))
+        samples = start_m[..., None, :] + t[:, None] * (end_m - start_m)[..., None, :]
+        return np.all(self.is_free(samples), axis=-1)
+
+
+def nerf_belief_for(config, city) -> NerfBelief:
+    """The NeRF belief an episode config asks for (profile, steps, device, seed)."""
+    from activescout.nerf import city_scene_box, get_profile
+
+    profile = get_profile(config.nerf_profile)
+    device = config.device
+    if device == "auto":
+        device = "cuda" if torch.cuda.is_available() else "cpu"
+    nerf = NerfEnsemble(
+        city_scene_box(city), profile, device=device, seed=config.seed, map_name=city.name
+    )
+    steps = config.nerf_steps or profile.steps_per_phase
+    scoring = Intrinsics(config.scoring_px, config.scoring_px, config.hfov_deg)
+    snapshot = Intrinsics(config.nerf_render_px, config.nerf_render_px, config.hfov_deg)
+    return NerfBelief(
+        nerf,
+        city.scene,
+        city.grid,
+        steps,
+        scoring,
+        config.n_yaws,
+        snapshot_intrinsics=snapshot,
+    )
