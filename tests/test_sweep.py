@@ -304,6 +304,7 @@ def test_a_worker_that_dies_hard_is_recorded_failed_and_the_pool_recovers(maps_d
     assert (result.counts.done, result.counts.failed) == (1, 1)
     failed = [s for s in result.summaries.values() if s["status"] == "failed"]
     assert all("BrokenProcessPool" in s["error"] for s in failed)
+    assert "exited with 3" in failed[0]["error"]  # which worker died, and how
 
 
 # Runners injected through the executor (module level, so spawned workers import them).

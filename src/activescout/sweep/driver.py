@@ -122,7 +122,7 @@ def run_sweep(
             # Python handler once the main thread is back in the interpreter
             done, _ = wait(in_flight, timeout=WAIT_S, return_when=FIRST_COMPLETED)
             for future in done:
-                _record(result, manifest, in_flight.pop(future), future)
+                _record(result, manifest, executor, in_flight.pop(future), future)
             if done:
                 counts.running = len(in_flight)
                 manifest.write()
@@ -131,7 +131,7 @@ def run_sweep(
         executor.interrupt()
         done, _ = wait(in_flight, timeout=60)
         for future in done:
-            _record(result, manifest, in_flight.pop(future), future)
+            _record(result, manifest, executor, in_flight.pop(future), future)
         counts.running = len(in_flight)
         manifest.write(interrupted=True)
         raise
@@ -171,11 +171,14 @@ def _clear(run_dir: Path) -> None:
         shutil.rmtree(run_dir)
 
 
-def _record(result: SweepResult, manifest: _Manifest, run: RunSpec, future: Future) -> None:
+def _record(result: SweepResult, manifest: _Manifest, executor: Executor, run: RunSpec,
+            future: Future) -> None:
     try:
         summary = future.result()
     except BaseException as exc:  # worker died hard, Ray task cancelled, ...
-        summary = _failed_in_parent(result.out_dir / run.name, run, exc)
+        explain = getattr(executor, "explain", None)
+        why = explain(exc) if explain else ""
+        summary = _failed_in_parent(result.out_dir / run.name, run, exc, why)
     status = summary.get("status")
     counts = result.counts
     if status == "complete":
@@ -187,14 +190,15 @@ def _record(result: SweepResult, manifest: _Manifest, run: RunSpec, future: Futu
     result.summaries[run.name] = manifest.finish(run.name, summary)
 
 
-def _failed_in_parent(run_dir: Path, run: RunSpec, exc: BaseException) -> dict:
+def _failed_in_parent(run_dir: Path, run: RunSpec, exc: BaseException, why: str = "") -> dict:
     """The worker could not say what happened (it died, or Ray cancelled the task)."""
     cancelled = "Cancel" in type(exc).__name__ or isinstance(exc, KeyboardInterrupt)
     identity = {k: v for k, v in run.to_dict().items()
                 if k in ("map", "policy", "target_policy", "seed")}
     if cancelled:
         return record_outcome(run_dir, identity, "interrupted")
-    return record_outcome(run_dir, identity, "failed", f"{type(exc).__name__}: {exc}")
+    error = f"{type(exc).__name__}: {exc}" + (f" ({why})" if why else "")
+    return record_outcome(run_dir, identity, "failed", error)
 
 
 def _read_summary(run_dir: Path) -> dict:

@@ -13,6 +13,7 @@ asks the running jobs to stop (each records ``interrupted``); ``close`` frees it
 
 from __future__ import annotations
 
+import faulthandler
 import multiprocessing
 import os
 import signal
@@ -97,6 +98,8 @@ class LocalExecutor:
         self.runner = runner
         self._saved_env = _set_env(thread_env(self.threads))
         self._pool = self._new_pool()
+        self._workers: dict = {}  # pid -> process, every worker this executor started
+        self._explained: tuple = (None, "")
 
     def _new_pool(self) -> ProcessPoolExecutor:
         return ProcessPoolExecutor(
@@ -107,11 +110,34 @@ class LocalExecutor:
     def submit(self, job: RunJob) -> Future:
         job = RunJob(job.name, job.config, job.run_dir, self.threads)
         try:
-            return self._pool.submit(execute, job, self.runner)
+            future = self._pool.submit(execute, job, self.runner)
         except BrokenProcessPool:  # a worker died hard (its runs are recorded failed)
             self._pool.shutdown(wait=False, cancel_futures=True)
             self._pool = self._new_pool()
-            return self._pool.submit(execute, job, self.runner)
+            future = self._pool.submit(execute, job, self.runner)
+        self._workers.update(getattr(self._pool, "_processes", None) or {})
+        return future
+
+    def explain(self, exc: BaseException) -> str:
+        """Why the pool broke: the workers that died, with their exit signal or code
+        (SIGKILL is usually the out-of-memory killer, SIGSEGV a crash in native code)."""
+        if not isinstance(exc, BrokenProcessPool):
+            return ""
+        if self._explained[0] is exc:  # one break fails every run in flight, same error
+            return self._explained[1]
+        died = []
+        for pid, process in list(self._workers.items()):
+            if process.exitcode is None:
+                process.join(timeout=1.0)  # the pool may not have reaped it yet
+            code = process.exitcode
+            if code is None:
+                continue
+            del self._workers[pid]  # explained once
+            if code not in (0, -signal.SIGTERM):  # SIGTERM: the pool stopping the others
+                died.append(f"worker {pid} " + (f"killed by {signal.Signals(-code).name}"
+                                                if code < 0 else f"exited with {code}"))
+        self._explained = (exc, "; ".join(died))
+        return self._explained[1]
 
     def interrupt(self) -> None:
         # private attribute, but the only handle on the worker pids; SIGTERM -> the
@@ -126,6 +152,7 @@ class LocalExecutor:
 
 
 def _init_worker() -> None:
+    faulthandler.enable()  # a crash in native code (renderer, torch) prints its stack
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, request_stop)
 
