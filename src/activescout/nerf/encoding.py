@@ -1,0 +1,234 @@
+"""Positional encodings of points in the scene box: feature planes, hash grids.
+
+All encodings map points in metres (N, 3) to features (N, out_dim). The fast ones
+gather every level in one call of :class:`WeightedGather`: one ``index_select`` for
+the forward pass and one ``index_add_`` for the backward pass, whatever the number of
+levels and corners. On a 2-core CPU those two memory-bound calls are most of the cost
+of an encoding, so fusing levels (not a Python loop of small gathers, each with its
+own autograd node and scatter) is where the speed comes from.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+from torch import nn
+
+from activescout.nerf.config import EncodingConfig
+
+_PRIMES = (1, 2654435761, 805459861)
+
+
+class WeightedGather(torch.autograd.Function):
+    """``out[n, g] = sum_j w[n, g, j] * table[idx[n, g, j]]``: interpolation of every level
+    and corner in one gather; the backward pass is one scatter-add into the table."""
+
+    @staticmethod
+    def forward(ctx, table: torch.Tensor, idx: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+        rows = table.index_select(0, idx.reshape(-1)).view(*idx.shape, table.shape[1])
+        ctx.save_for_backward(idx, w)
+        ctx.table_shape = table.shape
+        return (rows * w.unsqueeze(-1)).sum(-2)
+
+    @staticmethod
+    def backward(ctx, grad_out: torch.Tensor):
+        idx, w = ctx.saved_tensors
+        src = (grad_out.unsqueeze(-2) * w.unsqueeze(-1)).reshape(-1, ctx.table_shape[1])
+        grad = torch.zeros(ctx.table_shape, dtype=src.dtype, device=src.device)
+        grad.index_add_(0, idx.reshape(-1), src)
+        return grad, None, None
+
+
+class Encoding(nn.Module):
+    """Base class: a scene box in metres and an output width."""
+
+    out_dim: int
+
+    def __init__(self, lo_m: np.ndarray, hi_m: np.ndarray) -> None:
+        super().__init__()
+        self.register_buffer("lo_m", torch.as_tensor(np.asarray(lo_m), dtype=torch.float32))
+        self.register_buffer("hi_m", torch.as_tensor(np.asarray(hi_m), dtype=torch.float32))
+
+    @property
+    def extent_m(self) -> np.ndarray:
+        return (self.hi_m - self.lo_m).cpu().numpy().astype(np.float64)
+
+    def local(self, points_m: torch.Tensor) -> torch.Tensor:
+        """Points relative to the box corner, clamped into the box (NaN to the corner, so a
+        bad point can never index outside a table)."""
+        rel = torch.nan_to_num(points_m - self.lo_m, nan=0.0)
+        return torch.minimum(torch.clamp(rel, min=0.0), self.hi_m - self.lo_m)
+
+
+def _geometric(coarsest: float, finest: float, levels: int) -> list[float]:
+    if levels == 1:
+        return [finest]
+    ratio = (finest / coarsest) ** (1.0 / (levels - 1))
+    return [coarsest * ratio**i for i in range(levels)]
+
+
+class PlaneEncoding(Encoding):
+    """Multi-resolution dense planes over (x, y), coarse (x, z) / (y, z) planes and a
+    multi-resolution line over z; bilinear (planes) and linear (line) interpolation.
+
+    Features of all planes and lines are concatenated (not multiplied, as in K-planes), so
+    the MLP decides how a column's xy features and a height's z features combine.
+    """
+
+    def __init__(self, lo_m, hi_m, cfg: EncodingConfig, generator: torch.Generator) -> None:
+        super().__init__(lo_m, hi_m)
+        ext = self.extent_m
+        planes = [(0, 1, t, t) for t in _geometric(cfg.plane_coarsest_m, cfg.plane_finest_m,
+                                                    cfg.plane_levels)]
+        if cfg.side_plane_m > 0:
+            planes += [(0, 2, cfg.side_plane_m, cfg.side_plane_m),
+                       (1, 2, cfg.side_plane_m, cfg.side_plane_m)]
+        axes_a, axes_b, n_a, n_b, offsets = [], [], [], [], []
+        total = 0
+        for a, b, ta, tb in planes:
+            na = int(math.ceil(ext[a] / ta)) + 1
+            nb = int(math.ceil(ext[b] / tb)) + 1
+            axes_a.append(a)
+            axes_b.append(b)
+            n_a.append(na)
+            n_b.append(nb)
+            offsets.append(total)
+            total += na * nb
+        lines = _geometric(cfg.z_coarsest_m, cfg.z_finest_m, cfg.z_levels) if cfg.z_levels else []
+        n_z = [int(math.ceil(ext[2] / t)) + 1 for t in lines]
+        z_off = np.concatenate([[0], np.cumsum(n_z)[:-1]]).astype(np.int64) if n_z else []
+        f = cfg.features
+        self.plane_table = nn.Parameter(_uniform((total, f), cfg.init_scale, generator))
+        self.line_table = nn.Parameter(_uniform((max(int(sum(n_z)), 1), f), cfg.init_scale,
+                                                generator))
+        self.register_buffer("axes_a", torch.tensor(axes_a))
+        self.register_buffer("axes_b", torch.tensor(axes_b))
+        ext_t = torch.tensor(ext, dtype=torch.float32)
+        self.register_buffer("n_a", torch.tensor(n_a))
+        self.register_buffer("n_b", torch.tensor(n_b))
+        self.register_buffer("scale_a", (torch.tensor(n_a) - 1) / ext_t[axes_a])
+        self.register_buffer("scale_b", (torch.tensor(n_b) - 1) / ext_t[axes_b])
+        self.register_buffer("offsets", torch.tensor(offsets))
+        self.register_buffer("n_z", torch.tensor(n_z, dtype=torch.long))
+        self.register_buffer("scale_z", (torch.tensor(n_z, dtype=torch.float32) - 1) / ext_t[2])
+        self.register_buffer("z_off", torch.as_tensor(np.asarray(z_off, dtype=np.int64)))
+        self.n_planes, self.n_lines = len(planes), len(lines)
+        self.out_dim = f * (self.n_planes + self.n_lines)
+
+    def forward(self, points_m: torch.Tensor) -> torch.Tensor:
+        p = self.local(points_m)
+        ca = p[:, self.axes_a] * self.scale_a  # (N, G) in texels
+        cb = p[:, self.axes_b] * self.scale_b
+        ia = torch.clamp(ca.floor(), max=(self.n_a - 2).to(ca.dtype)).clamp(min=0)
+        ib = torch.clamp(cb.floor(), max=(self.n_b - 2).to(cb.dtype)).clamp(min=0)
+        fa, fb = ca - ia, cb - ib
+        base = self.offsets + ib.long() * self.n_a + ia.long()
+        idx = torch.stack([base, base + 1, base + self.n_a, base + self.n_a + 1], dim=-1)
+        w = torch.stack([(1 - fa) * (1 - fb), fa * (1 - fb), (1 - fa) * fb, fa * fb], dim=-1)
+        feats = [WeightedGather.apply(self.plane_table, idx, w).flatten(1)]
+        if self.n_lines:
+            cz = p[:, 2:3] * self.scale_z
+            iz = torch.clamp(cz.floor(), max=(self.n_z - 2).to(cz.dtype)).clamp(min=0)
+            fz = cz - iz
+            zb = self.z_off + iz.long()
+            idx_z = torch.stack([zb, zb + 1], dim=-1)
+            w_z = torch.stack([1 - fz, fz], dim=-1)
+            feats.append(WeightedGather.apply(self.line_table, idx_z, w_z).flatten(1))
+        return torch.cat(feats, dim=1)
+
+
+def _uniform(shape: tuple[int, int], scale: float, generator: torch.Generator) -> torch.Tensor:
+    return (torch.rand(shape, generator=generator) * 2 - 1) * scale
+
+
+def _hash_resolutions(ext: np.ndarray, cfg: EncodingConfig) -> list[np.ndarray]:
+    """Per level, vertices per axis: cubic cells from ``base`` cells over the longest axis
+    to ``hash_finest_m`` metres."""
+    finest_cells = max(ext) / cfg.hash_finest_m
+    cells = _geometric(cfg.hash_base_cells, finest_cells, cfg.hash_levels)
+    return [np.maximum(np.ceil(c * ext / max(ext)), 1).astype(np.int64) + 1 for c in cells]
+
+
+class HashEncoding(Encoding):
+    """Instant-NGP multi-resolution hash grid, every level gathered in one fused call."""
+
+    def __init__(self, lo_m, hi_m, cfg: EncodingConfig, generator: torch.Generator) -> None:
+        super().__init__(lo_m, hi_m)
+        ext = self.extent_m
+        size = 2**cfg.hash_log2_size
+        res = _hash_resolutions(ext, cfg)
+        self.register_buffer("res", torch.tensor(np.stack(res)))  # (L, 3) vertices per axis
+        self.register_buffer("scale", (self.res - 1).float() / torch.tensor(ext).float())
+        dense = [int(np.prod(r)) <= size for r in res]
+        self.register_buffer("dense", torch.tensor(dense))
+        self.register_buffer("offsets", torch.arange(len(res)) * size)
+        self.size = size
+        self.table = nn.Parameter(_uniform((size * len(res), cfg.hash_features), cfg.init_scale,
+                                           generator))
+        corners = torch.tensor([[(c >> k) & 1 for k in range(3)] for c in range(8)])
+        self.register_buffer("corners", corners)  # (8, 3)
+        self.register_buffer("primes", torch.tensor(_PRIMES))
+        self.out_dim = cfg.hash_features * len(res)
+
+    def forward(self, points_m: torch.Tensor) -> torch.Tensor:
+        p = self.local(points_m)
+        c = p[:, None, :] * self.scale  # (N, L, 3)
+        i0 = torch.minimum(c.floor(), (self.res - 2).float()).clamp(min=0)
+        frac = c - i0
+        vert = i0.long()[:, :, None, :] + self.corners  # (N, L, 8, 3)
+        dense_idx = vert[..., 0] + self.res[:, None, 0] * (
+            vert[..., 1] + self.res[:, None, 1] * vert[..., 2])
+        hashed = (vert[..., 0] * self.primes[0]) ^ (vert[..., 1] * self.primes[1]) ^ (
+            vert[..., 2] * self.primes[2])
+        idx = torch.where(self.dense[:, None], dense_idx, hashed % self.size)
+        idx = idx + self.offsets[:, None]
+        wc = torch.where(self.corners.bool(), frac[:, :, None, :], 1 - frac[:, :, None, :])
+        w = wc.prod(-1)  # (N, L, 8)
+        return WeightedGather.apply(self.table, idx, w).flatten(1)
+
+
+class NaiveHashEncoding(Encoding):
+    """The same hash grid written the obvious way: one table per level, a Python loop
+    over levels and corners, autograd through advanced indexing. Benchmark baseline."""
+
+    def __init__(self, lo_m, hi_m, cfg: EncodingConfig, generator: torch.Generator) -> None:
+        super().__init__(lo_m, hi_m)
+        ext = self.extent_m
+        self.size = 2**cfg.hash_log2_size
+        self.levels = _hash_resolutions(ext, cfg)
+        self.tables = nn.ParameterList(
+            nn.Parameter(_uniform((self.size, cfg.hash_features), cfg.init_scale, generator))
+            for _ in self.levels
+        )
+        self.ext = torch.tensor(ext).float()
+        self.out_dim = cfg.hash_features * len(self.levels)
+
+    def forward(self, points_m: torch.Tensor) -> torch.Tensor:
+        p = self.local(points_m)
+        feats = []
+        for res, table in zip(self.levels, self.tables, strict=True):
+            r = torch.tensor(res, device=p.device)
+            c = p * ((r - 1).float() / self.ext.to(p.device))
+            i0 = torch.minimum(c.floor(), (r - 2).float()).clamp(min=0)
+            frac = c - i0
+            i0 = i0.long()
+            level = 0
+            for corner in range(8):
+                bits = [(corner >> k) & 1 for k in range(3)]
+                v = i0 + torch.tensor(bits, device=p.device)
+                h = ((v[:, 0] * _PRIMES[0]) ^ (v[:, 1] * _PRIMES[1]) ^ (v[:, 2] * _PRIMES[2]))
+                wt = torch.ones_like(frac[:, 0])
+                for k in range(3):
+                    wt = wt * (frac[:, k] if bits[k] else 1 - frac[:, k])
+                level = level + wt[:, None] * table[h % self.size]
+            feats.append(level)
+        return torch.cat(feats, dim=1)
+
+
+def make_encoding(lo_m, hi_m, cfg: EncodingConfig, generator: torch.Generator) -> Encoding:
+    kinds = {"planes": PlaneEncoding, "hash": HashEncoding, "hash-naive": NaiveHashEncoding}
+    if cfg.kind not in kinds:
+        raise ValueError(f"unknown encoding {cfg.kind!r}; choose one of {', '.join(kinds)}")
+    return kinds[cfg.kind](lo_m, hi_m, cfg, generator)

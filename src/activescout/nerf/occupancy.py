@@ -1,0 +1,114 @@
+"""Occupancy grid: which cells of the scene box may hold density, to skip empty space.
+
+Depth is observed, so the cameras tell directly which space is empty: every cell a
+camera ray crossed in front of its observed surface is *seen free*, every cell holding
+an observed surface point is *surface*. A cell is occupied when it is surface, when no
+camera has seen it (unknown: the renderer keeps sampling the field there, so members
+can disagree about space no camera has seen, which is the information the scout looks
+for), or when the field itself puts density there: the density estimate per cell is an
+exponential moving maximum (as in Instant-NGP and nerfacc), refreshed every few
+training steps on a random subset of the seen cells, so floaters the field grows in
+seen space are sampled (and rendered) rather than hidden.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+
+class OccupancyGrid:
+    def __init__(self, lo_m: np.ndarray, hi_m: np.ndarray, cell_m: float, coarse_factor: int,
+                 threshold: float, decay: float, device: torch.device) -> None:
+        self.device = device
+        self.lo = torch.as_tensor(np.asarray(lo_m), dtype=torch.float32, device=device)
+        self.hi = torch.as_tensor(np.asarray(hi_m), dtype=torch.float32, device=device)
+        ext = (self.hi - self.lo).cpu().numpy()
+        self.dims = np.maximum(np.ceil(ext / cell_m), 1).astype(np.int64)  # (nx, ny, nz)
+        self.cell = torch.as_tensor(ext / self.dims, dtype=torch.float32, device=device)
+        self.coarse_factor = int(coarse_factor)
+        self.threshold = float(threshold)
+        self.decay = float(decay)
+        n = int(np.prod(self.dims))
+        self.ema = torch.zeros(n, device=device)
+        self.seen = torch.zeros(n, dtype=torch.bool, device=device)
+        self.surface = torch.zeros(n, dtype=torch.bool, device=device)
+        self.refresh()
+
+    # --- cell indexing ---------------------------------------------------------------
+    def cell_index(self, points_m: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Flat cell index (x fastest) and an inside-the-box mask for points (..., 3)."""
+        rel = (points_m - self.lo) / self.cell
+        ijk = rel.floor().long()
+        dims = torch.as_tensor(self.dims, device=points_m.device)
+        inside = ((ijk >= 0) & (ijk < dims)).all(-1)
+        ijk = torch.minimum(ijk.clamp(min=0), dims - 1)
+        flat = ijk[..., 0] + dims[0] * (ijk[..., 1] + dims[1] * ijk[..., 2])
+        return flat, inside
+
+    def refresh(self) -> None:
+        """Recompute the occupied bits and the coarse (max-pooled) level."""
+        occ = self.surface | ~self.seen | (self.ema > self.threshold)
+        self.fine = occ
+        grid = occ.view(1, 1, *self.dims[::-1].tolist()).float()  # (z, y, x)
+        f = self.coarse_factor
+        coarse = F.max_pool3d(grid, kernel_size=f, stride=f, ceil_mode=True)
+        self.coarse = coarse[0, 0] > 0  # (cz, cy, cx)
+
+    def query_fine(self, points_m: torch.Tensor) -> torch.Tensor:
+        flat, inside = self.cell_index(points_m)
+        return self.fine[flat] & inside
+
+    def query_coarse(self, points_m: torch.Tensor) -> torch.Tensor:
+        rel = (points_m - self.lo) / (self.cell * self.coarse_factor)
+        ijk = rel.floor().long()
+        cz, cy, cx = self.coarse.shape
+        dims = torch.tensor([cx, cy, cz], device=points_m.device)
+        inside = ((ijk >= 0) & (ijk < dims)).all(-1)
+        ijk = torch.minimum(ijk.clamp(min=0), dims - 1)
+        return self.coarse[ijk[..., 2], ijk[..., 1], ijk[..., 0]] & inside
+
+    # --- updates ---------------------------------------------------------------------
+    def mark(self, free_points_m: torch.Tensor, surface_points_m: torch.Tensor,
+             refresh: bool = True) -> None:
+        """Cells holding ``free_points_m`` (in front of an observed surface) become seen;
+        cells holding ``surface_points_m`` become surface."""
+        flat, inside = self.cell_index(free_points_m)
+        self.seen[flat[inside]] = True
+        flat, inside = self.cell_index(surface_points_m)
+        self.seen[flat[inside]] = True
+        self.surface[flat[inside]] = True
+        if refresh:
+            self.refresh()
+
+    @torch.no_grad()
+    def update(self, density_fn: Callable[[torch.Tensor], torch.Tensor], n_cells: int,
+               generator: torch.Generator) -> None:
+        """Refresh the density estimate of up to ``n_cells`` random seen cells."""
+        candidates = torch.nonzero(self.seen & ~self.surface).squeeze(1)
+        if len(candidates) == 0:
+            return
+        if len(candidates) > n_cells:
+            pick = torch.randint(len(candidates), (n_cells,), generator=generator)
+            candidates = candidates[pick.to(candidates.device)]
+        dims = torch.as_tensor(self.dims, device=self.device)
+        ijk = torch.stack([candidates % dims[0], (candidates // dims[0]) % dims[1],
+                           candidates // (dims[0] * dims[1])], dim=-1).float()
+        jitter = torch.rand(ijk.shape, generator=generator).to(self.device)
+        points = self.lo + (ijk + jitter) * self.cell
+        sigma = density_fn(points)
+        old = self.ema[candidates]
+        self.ema[candidates] = torch.maximum(old * self.decay, sigma)
+        self.refresh()
+
+    def state_dict(self) -> dict:
+        return {"ema": self.ema.cpu(), "seen": self.seen.cpu(), "surface": self.surface.cpu()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.ema = state["ema"].to(self.device)
+        self.seen = state["seen"].to(self.device)
+        self.surface = state["surface"].to(self.device)
+        self.refresh()

@@ -1,0 +1,228 @@
+"""NeRF ensemble on a small box city rendered by the simulator (64 x 64 images)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from activescout.camera import Intrinsics
+from activescout.errors import UserError
+from activescout.maps.synthetic import box_city
+from activescout.nerf import (
+    NerfEnsemble,
+    NonFiniteLossError,
+    city_scene_box,
+    gaussian_information,
+    get_profile,
+    occupancy_information,
+)
+
+# box 0 is the one the cameras face; the scene's west (x < -80) is never looked at
+BOXES = [(-30.0, -20.0, 0.0, 20.0, 40.0), (20.0, -40.0, 50.0, -10.0, 25.0),
+         (10.0, 20.0, 40.0, 50.0, 60.0)]
+TRAIN_STEPS = 200
+PSNR_BAR_DB = 24.0
+
+
+@pytest.fixture(scope="module")
+def threads():
+    # one thread: on a shared 2-core machine OpenMP threads that spin-wait for each other
+    # are many times slower than one thread that does the work
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="module")
+def scene(threads):
+    from activescout.sim import World
+
+    city = box_city(BOXES, extent_m=100.0, cells=20, altitude_cap_m=80.0)
+    world = World(city, Intrinsics(64, 64))
+    # cameras west of the boxes, all looking east-ish and down
+    poses = [np.array([-75.0, y, 60.0, yaw, -35.0 + 4.0 * np.sin(i)])
+             for i, (y, yaw) in enumerate([(-60, 40), (-30, 20), (0, 0), (30, -20), (60, -40),
+                                           (-45, 10), (15, 5), (45, -10)])]
+    poses += [np.array([-20.0, -80.0, 60.0, 45.0, -40.0]),
+              np.array([-20.0, 80.0, 60.0, -45.0, -40.0])]
+    images = [world.render(p) for p in poses]
+    return city, world, poses, images
+
+
+@pytest.fixture(scope="module")
+def trained(scene):
+    city, _, poses, images = scene
+    nerf = NerfEnsemble(city_scene_box(city), get_profile("tiny"), seed=3, map_name="boxes")
+    for (rgb, depth), pose in zip(images, poses, strict=True):
+        nerf.observe(rgb, depth, pose)
+    psnr_before = nerf.psnr(len(images))
+    first = nerf.train(1)
+    last = nerf.train(TRAIN_STEPS)
+    return nerf, {"psnr_before": psnr_before, "psnr_after": nerf.psnr(len(images)),
+                  "loss_first": first["loss"], "loss_last": last["loss"], "stats": last}
+
+
+def test_training_lowers_loss_and_lifts_psnr(trained):
+    nerf, r = trained
+    assert r["loss_last"] < 0.5 * r["loss_first"]
+    assert r["psnr_before"] < 15.0
+    assert r["psnr_after"] > PSNR_BAR_DB, r
+    stats = r["stats"]
+    assert stats["steps"] == TRAIN_STEPS and stats["samples_per_s"] > 0
+    assert stats["rays_per_s"] * stats["seconds"] == pytest.approx(
+        TRAIN_STEPS * nerf.cfg.trainer.rays_per_batch * nerf.members, rel=1e-6)
+
+
+def test_rendered_wall_depth_matches_ground_truth(scene, trained):
+    _, world, _, _ = scene
+    nerf, _ = trained
+    pose = np.array([-75.0, 0.0, 20.0, 0.0, 0.0])  # faces the west wall of box 0 at x = -30
+    _, true_depth = world.render(pose)
+    out = nerf.render(pose)
+    centre = (slice(24, 40), slice(24, 40))
+    assert np.all(true_depth[centre] > 0)
+    err = np.abs(out["depth_mean"][centre] - true_depth[centre])
+    assert np.median(err) < 1.0 and err.mean() < 2.5, (np.median(err), err.mean())
+    assert out["depth"].shape == (2, 64, 64) and out["rgb"].shape == (2, 64, 64, 3)
+
+
+def test_density_high_inside_box_low_in_open_air(trained):
+    nerf, _ = trained
+    # the shell of box 0: from 0.5 m outside to 1.5 m inside its roof and west wall (deeper
+    # inside no ray ever reached: the field is unconstrained there, rendering never needs it)
+    depth_in = np.linspace(-0.5, 1.5, 8)
+    roof = np.stack([np.full(8, -15.0), np.zeros(8), 40.0 - depth_in], axis=-1)
+    wall = np.stack([-30.0 + depth_in, np.full(8, 5.0), np.full(8, 20.0)], axis=-1)
+    air = np.array([[-50.0, 0.0, 50.0], [-60.0, -20.0, 40.0], [-40.0, 30.0, 55.0]])
+    assert nerf.density(roof).shape == (2, 8)
+    assert np.all(nerf.density(roof).max(1) > 5.0), nerf.density(roof)
+    assert np.all(nerf.density(wall).max(1) > 5.0), nerf.density(wall)
+    assert np.all(nerf.density(air) < 0.05), nerf.density(air)
+    assert nerf.density(torch.as_tensor(air), reduce="mean").shape == (3,)
+
+
+UNSEEN_VIEW = np.array([-70.0, 0.0, 40.0, 180.0, -30.0])  # looks west, where no camera did
+
+
+def test_variances_small_on_trained_surface_large_in_unseen_space(scene, trained):
+    nerf, _ = trained
+    _, _, poses, _ = scene
+    seen = nerf.render(poses[2])
+    unseen = nerf.render(UNSEEN_VIEW)
+    surface = seen["depth_mean"] > 0
+    assert np.median(seen["depth_var"][:, surface]) < 1.0  # m^2, at 60-150 m range
+    assert np.median(seen["rgb_var"][:, surface]) < 1e-3
+    assert np.mean(unseen["depth_mix_var"]) > 10 * np.median(seen["depth_mix_var"][surface])
+    assert np.mean(unseen["rgb_mix_var"]) > 2 * np.mean(seen["rgb_mix_var"])
+    i_seen = gaussian_information(seen["rgb"], seen["rgb_var"], 1e-4)
+    i_unseen = gaussian_information(unseen["rgb"], unseen["rgb_var"], 1e-4)
+    assert i_unseen > i_seen
+    assert occupancy_information(unseen["opacity"]) > occupancy_information(seen["opacity"])
+
+
+def test_members_differ_where_data_is_thin(scene, trained):
+    nerf, _ = trained
+    _, _, poses, _ = scene
+    seen = nerf.render(poses[2])
+    unseen = nerf.render(UNSEEN_VIEW)
+    def gap(out, key):
+        return np.abs(out[key][0] - out[key][1]).mean()
+
+    assert gap(unseen, "opacity") > 2 * gap(seen, "opacity")
+    assert gap(unseen, "rgb") > gap(seen, "rgb")
+    # each member saw its own bootstrap resample of the images
+    w = nerf.buffer.weights[:, : nerf.n_images]
+    assert not torch.equal(w[0], w[1])
+
+
+def test_transmittance_through_box_and_open_air(trained):
+    nerf, _ = trained
+    origins = np.array([[-70.0, 0.0, 20.0], [-70.0, 0.0, 55.0], [-70.0, -10.0, 50.0]])
+    targets = np.array([[5.0, 0.0, 20.0], [-35.0, 0.0, 50.0], [-40.0, 30.0, 45.0]])
+    t = nerf.transmittance(origins, targets)
+    assert t.shape == (2, 3)
+    assert np.all(t[:, 0] < 0.05), t
+    assert np.all(t[:, 1:] > 0.9), t
+
+
+def test_checkpoint_round_trip_and_refuses_other_map(trained, scene, tmp_path):
+    nerf, _ = trained
+    _, _, poses, _ = scene
+    path = nerf.save(tmp_path / "nerf.pt", images=True)
+    back = NerfEnsemble.load(path, map_name="boxes")
+    a, b = nerf.render(poses[0]), back.render(poses[0])
+    np.testing.assert_allclose(a["rgb"], b["rgb"], atol=1e-6)
+    np.testing.assert_allclose(a["depth"], b["depth"], atol=1e-4)
+    assert back.n_images == nerf.n_images
+    back.train(2)  # carries on training from the restored optimiser and buffer
+    with pytest.raises(UserError, match="map 'boxes'"):
+        NerfEnsemble.load(path, map_name="philly_cc")
+    with pytest.raises(UserError, match="does not exist"):
+        NerfEnsemble.load(tmp_path / "none.pt", map_name="boxes")
+
+
+def _small(city) -> NerfEnsemble:
+    cfg = get_profile("tiny")
+    cfg = dataclasses.replace(cfg, trainer=dataclasses.replace(cfg.trainer, rays_per_batch=64))
+    return NerfEnsemble(city_scene_box(city), cfg, seed=0, map_name="boxes")
+
+
+def test_bad_inputs(scene):
+    city, _, poses, images = scene
+    nerf = _small(city)
+    rgb, depth = images[0]
+    with pytest.raises(UserError, match="no images"):
+        nerf.train(5)
+    with pytest.raises(UserError, match="outside the NeRF's scene box"):
+        nerf.observe(rgb, depth, np.array([0.0, 0.0, 500.0, 0.0, -45.0]))
+    bad = depth.copy()
+    bad[3, 3] = np.nan
+    with pytest.raises(UserError, match="NaN"):
+        nerf.observe(rgb, bad, poses[0])
+    with pytest.raises(UserError, match="NaN"):
+        nerf.observe(np.full((64, 64, 3), np.nan), depth, poses[0])
+    with pytest.raises(UserError, match="shape"):
+        nerf.observe(rgb, depth[:10], poses[0])
+    with pytest.raises(UserError, match="5 numbers"):
+        nerf.observe(rgb, depth, np.zeros(3))
+    with pytest.raises(UserError, match="scene box is empty"):
+        NerfEnsemble((np.zeros(3), np.zeros(3)))
+    with pytest.raises(UserError, match="unknown NeRF profile"):
+        get_profile("gpu-turbo")
+    nerf.observe(rgb, depth, poses[0])
+    with pytest.raises(UserError, match="outside"):
+        nerf.render(np.array([1e4, 0.0, 10.0, 0.0, 0.0]))
+
+
+def test_nan_loss_is_reported_and_model_unchanged(scene):
+    city, _, poses, images = scene
+    nerf = _small(city)
+    nerf.observe(*images[0], poses[0])
+    nerf.train(2)
+    before = {k: v.clone() for k, v in nerf.fields.state_dict().items()}
+    nerf.buffer.depth[0, :] = float("nan")  # corrupt the buffer behind the validation
+    with pytest.raises(NonFiniteLossError, match="not applied"):
+        nerf.train(1)
+    after = nerf.fields.state_dict()
+    assert all(torch.equal(before[k], after[k]) for k in before)
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="a GPU is present")
+def test_cuda_without_gpu_is_a_clear_error():
+    with pytest.raises(UserError, match="no GPU"):
+        NerfEnsemble((np.zeros(3), np.ones(3)), device="cuda")
+
+
+def test_render_batch_shapes(scene, trained):
+    nerf, _ = trained
+    _, _, poses, _ = scene
+    out = nerf.render_batch(np.stack(poses[:3]), Intrinsics(8, 6))
+    assert out["rgb"].shape == (3, 2, 6, 8, 3)
+    assert out["depth_var"].shape == (3, 2, 6, 8)
+    assert out["rgb_mean"].shape == (3, 6, 8, 3) and out["opacity_mean"].shape == (3, 6, 8)
+    single = nerf.render(poses[1], Intrinsics(8, 6))
+    np.testing.assert_allclose(single["depth"], out["depth"][1], atol=1e-3)
