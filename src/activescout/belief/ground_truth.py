@@ -20,7 +20,10 @@ class GroundTruthMap(SceneBelief):
 
     def visible_cells_turn(self, poses: np.ndarray) -> np.ndarray:
         visible = self.world.visible_cells_turn(
-            poses, n_yaws=self.n_yaws, intrinsics=self.visibility_intrinsics
+            poses,
+            n_yaws=self.n_yaws,
+            intrinsics=self.visibility_intrinsics,
+            max_range_m=self.world.detection_range_m,
         )
         return visible.astype(np.float64)
 

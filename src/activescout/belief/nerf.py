@@ -26,7 +26,7 @@ from activescout.errors import UserError
 from activescout.maps.grid import FilterGrid
 from activescout.maps.scene import SceneParams
 from activescout.nerf import NerfEnsemble, NonFiniteLossError
-from activescout.sim.visibility import in_view
+from activescout.sim.visibility import detection_range_m, in_view, within_range
 
 #: Particles closer than this share one occlusion test (their yaw-turn FOV stays exact):
 #: ten particles of a candidate scatter ~10 m, far below the scale of what occludes.
@@ -51,6 +51,7 @@ class NerfBelief(SceneBelief):
         n_yaws: int = 4,
         psnr_views: int = 20,
         snapshot_intrinsics: Intrinsics | None = None,
+        detection_range_m: float = np.inf,
     ) -> None:
         self.nerf = nerf
         self.scene = scene
@@ -59,6 +60,7 @@ class NerfBelief(SceneBelief):
         self.n_yaws = n_yaws
         self.psnr_views = psnr_views
         self.snapshot_intrinsics = snapshot_intrinsics or scoring_intrinsics
+        self.detection_range_m = detection_range_m
         self.cell_points_m = grid.points_at(scene.target_altitude_m)
         self.last_renders: dict[str, np.ndarray] = {}
 
@@ -128,6 +130,7 @@ class NerfBelief(SceneBelief):
         for i, views in enumerate(turned):  # a handful of poses; cells are vectorised
             for view in views:
                 out[i] |= in_view(self.cell_points_m, view, self.scoring_intrinsics)[0]
+            out[i] &= within_range(self.cell_points_m, views[0], self.detection_range_m)
         return out
 
     @torch.no_grad()
@@ -193,4 +196,8 @@ def nerf_belief_for(config, city) -> NerfBelief:
         scoring,
         config.n_yaws,
         snapshot_intrinsics=snapshot,
+        detection_range_m=detection_range_m(
+            Intrinsics(config.width_px, config.height_px, config.hfov_deg),
+            city.scene.target_size_m,
+        ),
     )

@@ -115,7 +115,11 @@ class Episode:
         with timer("render"):
             rgb, depth_m = self.world.render(pose)
             detections = self.world.detect(pose, self.rng, detect_prob=cfg.detect_prob)
-            visible = self.world.visible_cells(pose, intrinsics=self.visibility_intrinsics)
+            visible = self.world.visible_cells(
+                pose,
+                intrinsics=self.visibility_intrinsics,
+                max_range_m=self.world.detection_range_m,
+            )
         with timer("filter"):
             self.tracker.step(visible, {d.target_index: d.position_m[:2] for d in detections})
             self.seen.mark(visible)

@@ -20,8 +20,28 @@ from activescout.camera import SKY_DEPTH_M, Intrinsics, project_points
 DEFAULT_TOLERANCE_M = 0.5
 
 
-def in_view(points_m: np.ndarray, pose: np.ndarray, intrinsics: Intrinsics
-            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+#: Fewest pixels of a target that make a detection (:meth:`World.detect`).
+MIN_TARGET_PIXELS = 4
+
+
+def detection_range_m(
+    intrinsics: Intrinsics, target_size_m: float, min_pixels: int = MIN_TARGET_PIXELS
+) -> float:
+    """Farthest distance at which a target can cover ``min_pixels`` pixels: a face of
+    side s at range r spans about (f s / r)^2 pixels. Beyond it a cell in plain view is
+    still not *seen* for tracking, because a target standing there cannot be detected;
+    counting it as seen would let the filters drain mass from where targets can be."""
+    return float(intrinsics.focal_px * target_size_m / np.sqrt(min_pixels))
+
+
+def within_range(points_m: np.ndarray, position_m: np.ndarray, range_m: float) -> np.ndarray:
+    """(P,) bool: points no farther than ``range_m`` from ``position_m``."""
+    return np.linalg.norm(np.asarray(points_m) - np.asarray(position_m)[:3], axis=-1) <= range_m
+
+
+def in_view(
+    points_m: np.ndarray, pose: np.ndarray, intrinsics: Intrinsics
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """For one pose: ``(mask, row, col, zdepth_m)``; mask is (P,) over points, and row,
     col, zdepth_m are given for the masked points only."""
     u, v, z = project_points(points_m, pose, intrinsics)
@@ -31,13 +51,19 @@ def in_view(points_m: np.ndarray, pose: np.ndarray, intrinsics: Intrinsics
     return mask, v[mask].astype(np.intp), u[mask].astype(np.intp), z[mask]
 
 
-def visible_in_depth(depth_m: np.ndarray, pose: np.ndarray, intrinsics: Intrinsics,
-                     points_m: np.ndarray, tolerance_m: float = DEFAULT_TOLERANCE_M
-                     ) -> np.ndarray:
+def visible_in_depth(
+    depth_m: np.ndarray,
+    pose: np.ndarray,
+    intrinsics: Intrinsics,
+    points_m: np.ndarray,
+    tolerance_m: float = DEFAULT_TOLERANCE_M,
+) -> np.ndarray:
     """(P,) bool: points (P, 3) seen in the (H, W) z-depth image ``depth_m`` of ``pose``."""
     if depth_m.shape != (intrinsics.height_px, intrinsics.width_px):
-        raise ValueError(f"depth image {depth_m.shape} does not match intrinsics "
-                         f"{intrinsics.height_px} x {intrinsics.width_px}")
+        raise ValueError(
+            f"depth image {depth_m.shape} does not match intrinsics "
+            f"{intrinsics.height_px} x {intrinsics.width_px}"
+        )
     mask, row, col, z = in_view(points_m, pose, intrinsics)
     surface = depth_m[row, col]
     seen = (surface == SKY_DEPTH_M) | (z <= surface + tolerance_m)

@@ -25,7 +25,13 @@ from activescout.errors import UserError
 from activescout.maps.city import CityMap
 from activescout.sim.headless import pyrender, shared_renderer
 from activescout.sim.shading import Sun, split_ground, sun_shaded, target_box
-from activescout.sim.visibility import DEFAULT_TOLERANCE_M, visible_in_depth
+from activescout.sim.visibility import (
+    DEFAULT_TOLERANCE_M,
+    MIN_TARGET_PIXELS,
+    detection_range_m,
+    visible_in_depth,
+    within_range,
+)
 
 #: Sky colour of RGB renders (RGBA, 0-1).
 SKY_RGBA = (0.62, 0.75, 0.90, 1.0)
@@ -59,14 +65,20 @@ class Detection:
 class World:
     """The city mesh and the targets (coloured boxes) in one pyrender scene."""
 
-    def __init__(self, city: CityMap, intrinsics: Intrinsics = Intrinsics(),
-                 visibility_px: int = VISIBILITY_PX, sun: Sun = Sun()):
+    def __init__(
+        self,
+        city: CityMap,
+        intrinsics: Intrinsics = Intrinsics(),
+        visibility_px: int = VISIBILITY_PX,
+        sun: Sun = Sun(),
+    ):
         self.city = city
         self.intrinsics = intrinsics
         aspect = intrinsics.height_px / intrinsics.width_px
         #: Default intrinsics of visibility renders: same FOV, low resolution.
         self.visibility_intrinsics = intrinsics.scaled(
-            visibility_px, max(1, round(visibility_px * aspect)))
+            visibility_px, max(1, round(visibility_px * aspect))
+        )
         self.sun = sun
         shared_renderer(intrinsics.width_px, intrinsics.height_px)  # fail early if no GL
         self.scene = pyrender.Scene(bg_color=SKY_RGBA, ambient_light=(1.0, 1.0, 1.0))
@@ -78,13 +90,16 @@ class World:
         self._occluders = self.scene.add(_occluder_mesh(buildings), name="occluders")
         self._occluders.mesh.is_visible = False  # drawn only by the depth passes
         extent_m = float(np.linalg.norm(np.ptp(city.mesh.bounds, axis=0)))
-        self._camera = pyrender.IntrinsicsCamera(1.0, 1.0, 0.0, 0.0, znear=ZNEAR_M,
-                                                 zfar=2.0 * extent_m + 2000.0)
+        self._camera = pyrender.IntrinsicsCamera(
+            1.0, 1.0, 0.0, 0.0, znear=ZNEAR_M, zfar=2.0 * extent_m + 2000.0
+        )
         self._camera_node = self.scene.add(self._camera, pose=np.eye(4), name="camera")
         self._target_nodes: list[pyrender.Node] = []
         self.targets_m = np.zeros((0, 3))
         #: Filter cell centres lifted to the targets' altitude: what visibility is about.
         self.cell_points_m = city.grid.points_at(city.scene.target_altitude_m)
+        #: Farthest range at which the sensor camera can detect a target (metres).
+        self.detection_range_m = detection_range_m(intrinsics, city.scene.target_size_m)
 
     # --- targets ---------------------------------------------------------------------
 
@@ -97,8 +112,7 @@ class World:
         size_m = self.city.scene.target_size_m
         while len(self._target_nodes) < len(positions_m):
             index = len(self._target_nodes)
-            node = self.scene.add(_mesh(target_box(size_m, index, self.sun)),
-                                  name=f"target{index}")
+            node = self.scene.add(_mesh(target_box(size_m, index, self.sun)), name=f"target{index}")
             self._target_nodes.append(node)
         for index, node in enumerate(self._target_nodes):
             shown = index < len(positions_m)
@@ -119,8 +133,7 @@ class World:
         rgb, depth_m = renderer.render(self.scene, _FLAGS_RGB)
         return np.ascontiguousarray(rgb), np.ascontiguousarray(depth_m)
 
-    def render_depth(self, poses: np.ndarray, intrinsics: Intrinsics | None = None
-                     ) -> np.ndarray:
+    def render_depth(self, poses: np.ndarray, intrinsics: Intrinsics | None = None) -> np.ndarray:
         """z-depth (..., h, w) float32 of buildings and ground only (no targets)."""
         poses = self.check_poses(poses)
         intrinsics = intrinsics or self.intrinsics
@@ -132,8 +145,13 @@ class World:
 
     # --- perception --------------------------------------------------------------------
 
-    def detect(self, pose: np.ndarray, rng: np.random.Generator, detect_prob: float = 0.95,
-               min_pixels: int = 4) -> list[Detection]:
+    def detect(
+        self,
+        pose: np.ndarray,
+        rng: np.random.Generator,
+        detect_prob: float = 0.95,
+        min_pixels: int = MIN_TARGET_PIXELS,
+    ) -> list[Detection]:
         """Targets seen from ``pose``: at least ``min_pixels`` of a target's pixels survive
         the depth test (segmentation pass), then a Bernoulli(``detect_prob``) draw. One
         uniform is drawn per target every call, so the stream does not depend on what
@@ -145,8 +163,9 @@ class World:
         if n_targets == 0:
             return []
         seg_map = {self._buildings: 0, self._ground: 0}
-        seg_map.update({node: _seg_colour(i)
-                        for i, node in enumerate(self._target_nodes[:n_targets])})
+        seg_map.update(
+            {node: _seg_colour(i) for i, node in enumerate(self._target_nodes[:n_targets])}
+        )
         renderer = self._aim(pose, self.intrinsics)
         seg, depth_m = renderer.render(self.scene, _FLAGS_SEG, seg_map)
         ids = seg[..., 0].astype(np.int64) + 256 * seg[..., 1].astype(np.int64) - 1
@@ -160,8 +179,13 @@ class World:
         detected = np.flatnonzero((counts >= min_pixels) & draws)
         return [Detection(int(i), sums[i] / counts[i], int(counts[i])) for i in detected]
 
-    def visible_cells(self, poses: np.ndarray, intrinsics: Intrinsics | None = None,
-                      tolerance_m: float = DEFAULT_TOLERANCE_M) -> np.ndarray:
+    def visible_cells(
+        self,
+        poses: np.ndarray,
+        intrinsics: Intrinsics | None = None,
+        tolerance_m: float = DEFAULT_TOLERANCE_M,
+        max_range_m: float = np.inf,
+    ) -> np.ndarray:
         """(..., N) bool over ``city.grid`` cells for poses (..., 5): the cell centre at
         the target altitude is in the image and not behind a building (z-depth at most
         the building depth at its pixel + ``tolerance_m``; no building there: visible).
@@ -169,6 +193,7 @@ class World:
         Renders buildings only at ``intrinsics`` (default :attr:`visibility_intrinsics`):
         the ground cannot hide a point above it, and leaving it out keeps the coarse
         pixels of an oblique street from masking cells standing just above it.
+        ``max_range_m`` (e.g. :attr:`detection_range_m`) also drops cells farther away.
         """
         poses = self.check_poses(poses)
         intrinsics = intrinsics or self.visibility_intrinsics
@@ -176,27 +201,34 @@ class World:
         out = np.empty((len(flat), len(self.cell_points_m)), dtype=bool)
         for i, pose in enumerate(flat):  # one GL draw per view; cells are vectorised
             depth_m = self._depth(pose, intrinsics, {self._occluders: 0})
-            out[i] = visible_in_depth(depth_m, pose, intrinsics, self.cell_points_m,
-                                      tolerance_m)
+            out[i] = visible_in_depth(depth_m, pose, intrinsics, self.cell_points_m, tolerance_m)
+            if np.isfinite(max_range_m):
+                out[i] &= within_range(self.cell_points_m, pose, max_range_m)
         return out.reshape(poses.shape[:-1] + out.shape[1:])
 
-    def visible_cells_turn(self, poses: np.ndarray, n_yaws: int = 4,
-                           intrinsics: Intrinsics | None = None,
-                           tolerance_m: float = DEFAULT_TOLERANCE_M) -> np.ndarray:
+    def visible_cells_turn(
+        self,
+        poses: np.ndarray,
+        n_yaws: int = 4,
+        intrinsics: Intrinsics | None = None,
+        tolerance_m: float = DEFAULT_TOLERANCE_M,
+        max_range_m: float = np.inf,
+    ) -> np.ndarray:
         """(..., N) bool: cells seen from any of ``n_yaws`` headings of a full yaw turn at
         each pose (``camera.yaw_turn``), the visibility of a planning candidate."""
         if int(n_yaws) < 1:
             raise ValueError(f"n_yaws must be at least 1, got {n_yaws}")
         turned = yaw_turn(self.check_poses(poses), int(n_yaws))
-        return self.visible_cells(turned, intrinsics, tolerance_m).any(axis=-2)
+        return self.visible_cells(turned, intrinsics, tolerance_m, max_range_m).any(axis=-2)
 
     # --- free space (ground truth) -----------------------------------------------------
 
     def is_free(self, points_m: np.ndarray, clearance_m: float = 0.0) -> np.ndarray:
         return self.city.is_free(points_m, clearance_m)
 
-    def segment_free(self, start_m: np.ndarray, end_m: np.ndarray, step_m: float = 1.0,
-                     clearance_m: float = 0.0) -> np.ndarray:
+    def segment_free(
+        self, start_m: np.ndarray, end_m: np.ndarray, step_m: float = 1.0, clearance_m: float = 0.0
+    ) -> np.ndarray:
         return self.city.segment_free(start_m, end_m, step_m, clearance_m)
 
     def check_poses(self, poses: np.ndarray) -> np.ndarray:
@@ -208,13 +240,16 @@ class World:
         flat = poses.reshape(-1, 5)
         below = flat[:, 2] <= 0.0
         inside = self.city.inside_building(flat[:, :3])
-        for bad, why in ((below, "is at or below the ground (z <= 0)"),
-                         (inside, "is inside a building")):
+        for bad, why in (
+            (below, "is at or below the ground (z <= 0)"),
+            (inside, "is inside a building"),
+        ):
             if np.any(bad):
                 x, y, z = flat[np.argmax(bad), :3]
                 raise InvalidPoseError(
                     f"camera position ({x:.1f}, {y:.1f}, {z:.1f}) m {why}; choose a free "
-                    f"position (above the ground and the rooftops)")
+                    f"position (above the ground and the rooftops)"
+                )
         return poses
 
     # --- internals ---------------------------------------------------------------------
