@@ -13,6 +13,7 @@ MODULES = [
     "cli.report",
     "cli.sweep",
     "cli.render",
+    "cli.nerf_fit",
 ]
 
 

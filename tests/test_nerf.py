@@ -226,3 +226,13 @@ def test_render_batch_shapes(scene, trained):
     assert out["rgb_mean"].shape == (3, 6, 8, 3) and out["opacity_mean"].shape == (3, 6, 8)
     single = nerf.render(poses[1], Intrinsics(8, 6))
     np.testing.assert_allclose(single["depth"], out["depth"][1], atol=1e-3)
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="a GPU is present")
+def test_cli_nerf_fit_refuses_cuda_without_gpu():
+    from typer.testing import CliRunner
+
+    from cli.main import app
+
+    result = CliRunner().invoke(app, ["nerf-fit", "--device", "cuda", "--images", "1"])
+    assert isinstance(result.exception, UserError) and "no GPU" in str(result.exception)

@@ -60,6 +60,7 @@ class FieldConfig:
     # come out empty over all of them).
     density_bias: float = -7.0
     density_max_log: float = 6.0
+    sort_cell_m: float = 8.0  # evaluate points in this xy-cell order (0: as given)
 
 
 @dataclass(frozen=True)

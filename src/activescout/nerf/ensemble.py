@@ -3,7 +3,6 @@ bootstrap resample of its RGB-D images each (the paper's Section III-A)."""
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -26,8 +25,10 @@ CHECKPOINT_VERSION = 1
 #: rays whose transmittance is above this after a marching pass march on
 TERMINATE_TRANSMITTANCE = 1e-3
 MAX_PASSES = 4
-#: rays per image used to mark the cells a camera has seen through
-MARK_RAYS = 4096
+#: pieces evaluated per group before dead rays are dropped
+EVAL_GROUP = 6
+#: points per chunk when marking the cells a camera has seen through
+MARK_CHUNK_POINTS = 1 << 22
 
 
 def resolve_device(device: str | torch.device) -> torch.device:
@@ -162,21 +163,22 @@ class NerfEnsemble:
 
     @torch.no_grad()
     def _mark_seen(self, depth_m: np.ndarray, pose: np.ndarray, intr: Intrinsics) -> None:
-        """Mark the cells this image's rays crossed (up to just before the surface)."""
-        stride = max(1, int(math.sqrt(intr.width_px * intr.height_px / MARK_RAYS)))
+        """Mark the cells this image's rays crossed (up to just before the surface). Every
+        pixel's ray, one point per cell length: subsampled rays would leave unseen gaps
+        between them at long range, which the renderer would then have to march."""
         o, d = world_rays(pose, intr)
-        o = torch.tensor(o[::stride, ::stride].reshape(-1, 3), dtype=torch.float32)
-        d = torch.tensor(d[::stride, ::stride].reshape(-1, 3), dtype=torch.float32)
-        depth = torch.tensor(depth_m[::stride, ::stride].reshape(-1))
+        o = torch.tensor(o.reshape(-1, 3), dtype=torch.float32)
+        d = torch.tensor(d.reshape(-1, 3), dtype=torch.float32)
+        depth = torch.tensor(depth_m.reshape(-1))
         o, d, depth = o.to(self.device), d.to(self.device), depth.to(self.device)
         _, t_far = ray_box(o, d, self.occupancy.lo, self.occupancy.hi)
         dn = d.norm(dim=-1)
         cell = float(self.occupancy.cell.min())
         end = torch.where(depth > 0, depth - 1.5 * cell / dn, t_far)
-        step = 0.5 * cell / dn
+        step = cell / dn
         n = int(torch.clamp(end / step, min=0).max().ceil()) + 1
         surface = o[depth > 0] + depth[depth > 0, None] * d[depth > 0]
-        chunk = max(1, (1 << 22) // max(n, 1))
+        chunk = max(1, MARK_CHUNK_POINTS // max(n, 1))
         for i in range(0, len(o), chunk):
             sl = slice(i, i + chunk)
             t = step[sl, None] * (torch.arange(n, device=self.device) + 0.5)
@@ -265,28 +267,38 @@ class NerfEnsemble:
         for _ in range(MAX_PASSES):
             if len(active) == 0:
                 break
-            oa, da, dna = o[active], d[active], dn[active]
+            oa, da = o[active], d[active]
             t_lo, t_hi, valid, resume = occupied_intervals(oa, da, start[active],
                                                            t_far[active], self.occupancy, sc)
-            t_mid = 0.5 * (t_lo + t_hi)
-            pts = (oa[:, None] + t_mid[..., None] * da[:, None])[valid]
-            delta_m = (t_hi - t_lo) * dna[:, None]
-            for m, field in enumerate(self.fields):
-                sigma = torch.zeros(valid.shape, device=o.device)
-                rgb = torch.zeros(*valid.shape, 3, device=o.device)
-                if len(pts):
-                    s, c = field(pts)
-                    sigma[valid], rgb[valid] = s, c
-                tau = sigma * delta_m
-                before = torch.cumsum(tau, dim=1) - tau
-                wts = trans[m, active, None] * torch.exp(-before) * (1 - torch.exp(-tau))
-                sw[m, active] += wts.sum(1)
-                swc[m, active] += (wts[..., None] * rgb).sum(1)
-                swc2[m, active] += (wts[..., None] * rgb**2).sum(1)
-                wt64, tm64 = wts.double(), t_mid.double()
-                swt[m, active] += (wt64 * tm64).sum(1)
-                swt2[m, active] += (wt64 * tm64**2).sum(1)
-                trans[m, active] *= torch.exp(-tau.sum(1))
+            # evaluate the pieces a few at a time, dropping rays whose transmittance is
+            # spent (early termination: most pieces past a surface are never evaluated)
+            group = EVAL_GROUP
+            for g0 in range(0, t_lo.shape[1], group):
+                cols = slice(g0, g0 + group)
+                live = (trans[:, active].amax(0) > TERMINATE_TRANSMITTANCE) & valid[:, cols].any(1)
+                rows = torch.nonzero(live).squeeze(1)
+                if len(rows) == 0:
+                    break
+                ray = active[rows]
+                lo, hi, ok = t_lo[rows, cols], t_hi[rows, cols], valid[rows, cols]
+                t_mid = 0.5 * (lo + hi)
+                pts = (o[ray, None] + t_mid[..., None] * d[ray, None])[ok]
+                delta_m = (hi - lo) * dn[ray, None]
+                for m, field in enumerate(self.fields):
+                    sigma = torch.zeros(ok.shape, device=o.device)
+                    rgb = torch.zeros(*ok.shape, 3, device=o.device)
+                    s_, c_ = field(pts)
+                    sigma[ok], rgb[ok] = s_, c_
+                    tau = sigma * delta_m
+                    before = torch.cumsum(tau, dim=1) - tau
+                    wts = trans[m, ray, None] * torch.exp(-before) * (1 - torch.exp(-tau))
+                    sw[m, ray] += wts.sum(1)
+                    swc[m, ray] += (wts[..., None] * rgb).sum(1)
+                    swc2[m, ray] += (wts[..., None] * rgb**2).sum(1)
+                    wt64, tm64 = wts.double(), t_mid.double()
+                    swt[m, ray] += (wt64 * tm64).sum(1)
+                    swt2[m, ray] += (wt64 * tm64**2).sum(1)
+                    trans[m, ray] *= torch.exp(-tau.sum(1))
             # rays whose piece lists were full march on from where they stopped
             start[active] = resume
             alive = (resume < t_far[active]) & (

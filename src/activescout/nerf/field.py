@@ -45,6 +45,21 @@ class Field(nn.Module):
         return torch.sigmoid(self.background)
 
     def _raw(self, points_m: torch.Tensor) -> torch.Tensor:
+        if self.cfg.sort_cell_m > 0 and len(points_m) > 4096:
+            # gather and scatter of the tables are memory-bound: visiting the points in
+            # spatial order keeps the rows they touch in cache (~1.4x on this CPU)
+            order = self._spatial_order(points_m)
+            raw = self._raw_unsorted(points_m[order])
+            return torch.empty_like(raw).index_copy_(0, order, raw)
+        return self._raw_unsorted(points_m)
+
+    def _spatial_order(self, points_m: torch.Tensor) -> torch.Tensor:
+        rel = self.encoding.local(points_m.detach()) / self.cfg.sort_cell_m
+        cols = int(float(self.encoding.hi_m[0] - self.encoding.lo_m[0]) / self.cfg.sort_cell_m) + 1
+        key = rel[:, 1].long() * cols + rel[:, 0].long()
+        return torch.argsort(key)
+
+    def _raw_unsorted(self, points_m: torch.Tensor) -> torch.Tensor:
         feats = self.encoding(points_m)
         device_type = points_m.device.type
         with torch.autocast(device_type, dtype=torch.bfloat16, enabled=self.bf16):

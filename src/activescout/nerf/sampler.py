@@ -82,8 +82,10 @@ def occupied_intervals(origins: torch.Tensor, directions: torch.Tensor, t_near: 
     valid = a < t_far[:, None]
     # a coarse piece is at most half a coarse cell long, so testing both of its ends
     # finds every coarse cell it crosses (but for corners it barely clips)
-    o3, d3 = origins[:, None], directions[:, None]
-    valid &= occ.query_coarse(o3 + a[..., None] * d3) | occ.query_coarse(o3 + b[..., None] * d3)
+    # (consecutive pieces share ends: look up each end once)
+    ends = torch.cat([a, b[:, -1:]], dim=1)
+    hit = occ.query_coarse(origins[:, None] + ends[..., None] * directions[:, None])
+    valid &= hit[:, :-1] | hit[:, 1:]
     coarse_full = valid.sum(1) > cfg.coarse_keep
     a, b, valid = _compact(a, b, valid, cfg.coarse_keep, t_far)
     resume = torch.where(coarse_full, b[:, -1], t_far)

@@ -1,0 +1,177 @@
+"""NeRF ensemble benchmark: training throughput against a naive hash grid, and quality
+(PSNR against wall time) on a philly_cc survey.
+
+    python bench/bench_nerf.py                      # both parts, CPU, cpu-fast profile
+    python bench/bench_nerf.py --part throughput --throughput-steps 20
+    python bench/bench_nerf.py --part quality --phase-seconds 30 --profile cpu-fast
+    python bench/bench_nerf.py --device cuda --profile paper --phase-steps 4000
+
+Throughput: the same survey images, sampler, renderer, loss and MLP (2 x 128) for each
+encoding; the baseline is a pure-torch hash grid (a Python loop over 16 levels and 8
+corners, fp32, the default Adam), the others use fused gathers, bf16 autocast of the MLP
+and fused Adam. Quality: phase 1 trains on the 30-image survey (camera at 150 m, a full
+yaw turn, pitch around -45 deg), phase 2 adds more views; after each phase (and at a
+few times inside it) the PSNR of the ensemble-mean colour on the 20 most recent images,
+the paper's Figure 7 metric.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+import time
+
+import numpy as np
+import torch
+
+from activescout.camera import Intrinsics
+from activescout.episode.survey import free_position_near, survey_poses
+from activescout.nerf import NerfEnsemble, city_scene_box, get_profile
+
+
+def survey(city, rng: np.random.Generator, n: int = 30) -> np.ndarray:
+    """The episode's survey (activescout.episode.survey): a full yaw turn at the survey
+    altitude above the start, pitch perturbed a few degrees around -45."""
+    start = free_position_near(city, np.array([*city.scene.start_m[:2],
+                                               city.scene.survey_altitude_m]))
+    return survey_poses(start, city.scene, n, rng)
+
+
+def extra_poses(city, rng: np.random.Generator, n: int = 10) -> np.ndarray:
+    """A few more views: a yaw turn at a second waypoint, lower and off-centre."""
+    x0, x1 = city.scene.grid_x_m
+    y0, y1 = city.scene.grid_y_m
+    x, y = x0 + 0.65 * (x1 - x0), y0 + 0.6 * (y1 - y0)
+    yaw = np.arange(n) * 360.0 / n + 15.0
+    pitch = -35.0 + rng.uniform(-5.0, 5.0, n)
+    return np.stack([np.full(n, x), np.full(n, y), np.full(n, 120.0), yaw, pitch], axis=-1)
+
+
+def capture(world, poses: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    return [(*world.render(p), p) for p in poses]
+
+
+def throughput(city, images, device: str, steps: int, rounds: int, seed: int) -> None:
+    print(f"\n== training throughput ({len(images)} images, best of {rounds} rounds of "
+          f"{steps} steps (baseline {max(2, steps // 4)}), rounds interleaved across variants; "
+          f"device {device}, torch threads {torch.get_num_threads()}) ==")
+    base = get_profile("cpu-fast")
+    variants = {
+        "naive hash (baseline)": dataclasses.replace(
+            base, encoding=dataclasses.replace(base.encoding, kind="hash-naive"),
+            field=dataclasses.replace(base.field, sort_cell_m=0.0),
+            trainer=dataclasses.replace(base.trainer, bf16=False, fused_adam=False)),
+        "fused hash, bf16, fused Adam": dataclasses.replace(
+            base, encoding=dataclasses.replace(base.encoding, kind="hash")),
+        "planes (cpu-fast)": base,
+    }
+    nerfs = {}
+    for name, cfg in variants.items():
+        nerf = NerfEnsemble(city_scene_box(city), cfg, device=device, seed=seed,
+                            map_name=city.name)
+        for rgb, depth, pose in images:
+            nerf.observe(rgb, depth, pose)
+        nerf.train(2)  # warm-up (allocations, first optimiser state)
+        nerfs[name] = nerf
+    best: dict[str, dict] = {}
+    for _ in range(rounds):
+        for name, nerf in nerfs.items():
+            n = max(2, steps // 4) if "naive" in name else steps
+            stats = nerf.train(n)
+            if name not in best or stats["samples_per_s"] > best[name]["samples_per_s"]:
+                best[name] = {**stats, "n": n}
+    for name, stats in best.items():
+        params = sum(p.numel() for p in nerfs[name].fields.parameters())
+        print(f"{name:30s} {stats['samples_per_s'] / 1e6:7.3f} M samples/s  "
+              f"{stats['rays_per_s'] / 1e3:7.1f} k rays/s  "
+              f"{stats['seconds'] / stats['n'] * 1e3:8.1f} ms/step  "
+              f"({params / 1e6:.1f} M params)")
+    ref = best["naive hash (baseline)"]
+    for name, stats in best.items():
+        print(f"ratio {name:30s} {stats['samples_per_s'] / ref['samples_per_s']:6.1f}x "
+              f"samples/s, {stats['rays_per_s'] / ref['rays_per_s']:6.1f}x rays/s")
+
+
+def quality(city, world, rng, args) -> None:
+    cfg = get_profile(args.profile)
+    print(f"\n== quality: {city.name} survey, profile {cfg.name}, device {args.device}, "
+          f"budget per phase {args.phase_seconds:.0f} s or {args.phase_steps} steps ==")
+    nerf = NerfEnsemble(city_scene_box(city), cfg, device=args.device, seed=args.seed,
+                        map_name=city.name)
+    phases = [("survey", survey(city, rng)), ("+extra views", extra_poses(city, rng))]
+    total_train_s = 0.0
+    for name, poses in phases:
+        for rgb, depth, pose in capture(world, poses):
+            nerf.observe(rgb, depth, pose)
+        probe = [nerf.n_images - 1 - i for i in range(0, 20, 5)]  # 4 of the 20 most recent
+        start, steps, marks = time.perf_counter(), 0, []
+        next_mark = args.phase_seconds / args.marks
+        while True:
+            chunk = args.chunk_steps if args.phase_steps <= 0 else min(
+                args.chunk_steps, args.phase_steps - steps)
+            if chunk <= 0:
+                break
+            stats = nerf.train(chunk)
+            steps += chunk
+            total_train_s += stats["seconds"]
+            elapsed = time.perf_counter() - start - sum(m[3] for m in marks)
+            if args.phase_steps <= 0 and elapsed >= next_mark:
+                t0 = time.perf_counter()
+                views = [(nerf.buffer.rgb[i].cpu().numpy().reshape(
+                    cfg.image_px, cfg.image_px, 3), nerf.buffer.poses[i]) for i in probe]
+                p = nerf.psnr(views)
+                marks.append((elapsed, steps, p, time.perf_counter() - t0))
+                print(f"  {name}: {elapsed:6.1f} s training, {steps:5d} steps, PSNR(4 recent) "
+                      f"{p:5.2f} dB, loss {stats['loss']:.4f} (rgb {stats['rgb_l1']:.4f}, "
+                      f"depth {stats['depth_l1']:.4f} x {stats['depth_weight']:.2f})")
+                next_mark += args.phase_seconds / args.marks
+            if args.phase_steps <= 0 and elapsed >= args.phase_seconds:
+                break
+        train_s = time.perf_counter() - start - sum(m[3] for m in marks)
+        t0 = time.perf_counter()
+        p20 = nerf.psnr(20)
+        print(f"phase {name!r}: {nerf.n_images} images, {steps} steps, {train_s:.1f} s "
+              f"training -> PSNR on the 20 most recent images {p20:.2f} dB "
+              f"(evaluation {time.perf_counter() - t0:.1f} s)")
+    print(f"total training time {total_train_s:.1f} s")
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--part", choices=["all", "throughput", "quality"], default="all")
+    ap.add_argument("--map", default="philly_cc")
+    ap.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    ap.add_argument("--profile", default="cpu-fast")
+    ap.add_argument("--threads", type=int, default=0, help="torch threads (0: the cores)")
+    ap.add_argument("--throughput-steps", type=int, default=12)
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--phase-seconds", type=float, default=30.0)
+    ap.add_argument("--phase-steps", type=int, default=0, help="steps per phase (0: time)")
+    ap.add_argument("--chunk-steps", type=int, default=25)
+    ap.add_argument("--marks", type=int, default=3)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    threads = args.threads or len(os.sched_getaffinity(0))
+    torch.set_num_threads(threads)
+    from activescout.maps import load_city
+    from activescout.sim import World
+
+    city = load_city(args.map)
+    cfg = get_profile(args.profile)
+    world = World(city, Intrinsics(cfg.image_px, cfg.image_px, cfg.hfov_deg))
+    rng = np.random.default_rng(args.seed)
+    print(f"torch {torch.__version__}, {threads} threads, device {args.device}, "
+          f"map {city.name} ({len(city.buildings)} buildings), python {sys.version.split()[0]}")
+    if args.part in ("all", "throughput"):
+        t0 = time.perf_counter()
+        images = capture(world, survey(city, np.random.default_rng(args.seed)))
+        print(f"captured {len(images)} survey images in {time.perf_counter() - t0:.1f} s")
+        throughput(city, images, args.device, args.throughput_steps, args.rounds, args.seed)
+    if args.part in ("all", "quality"):
+        quality(city, world, rng, args)
+
+
+if __name__ == "__main__":
+    main()
