@@ -2,13 +2,19 @@
 
 - Views are scored by the scene predictive information of the ensemble's renders at
   a low resolution (:mod:`activescout.belief.information`).
-- A filter cell is visible from a pose when it is in the field of view of the yaw turn
-  and the segment from the camera to it crosses no occupied voxel of the NeRF's
-  occupancy grid (the paper: "if any voxel along this ray has a NeRF volume density
-  above a threshold, the particle is unobservable"). The grid counts space no camera
-  has seen as occupied, so the scout does not assume it can see through the unknown.
-- Free space for planning is the same grid: a point is free when its voxel is empty
-  (seen, and the field puts no density there), below the altitude cap and above ground.
+- A filter cell is visible from a pose when it is in the field of view of the yaw turn,
+  within detection range, and the segment from the camera to it crosses no solid voxel
+  of the NeRF's occupancy grid (the paper: "if any voxel along this ray has a NeRF
+  volume density above a threshold, the particle is unobservable"). Solid = a voxel
+  holding an observed surface (depth is observed, so the grid knows where surfaces
+  are), dilated by one voxel to close the gaps between surface samples at range. The
+  field's own density estimate is *not* used here: an online NeRF grows floaters in
+  free space that its depth loss does not see (after 300 steps on the test scene, a
+  tenth of the seen free voxels were above 5 /m), and they would hide most cells;
+  with surfaces only, visibility agrees with the ground truth on nearly every cell in
+  front of the cameras (tests/test_nerf_scout.py). Space no camera has seen is not solid.
+- Free space for planning is the complement of the same solid grid, below the altitude
+  cap and above ground; the simulator still stops the scout at real walls.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from activescout.belief.base import SceneBelief
 from activescout.belief.information import scene_information_terms
@@ -62,11 +69,12 @@ class NerfBelief(SceneBelief):
         self.snapshot_intrinsics = snapshot_intrinsics or scoring_intrinsics
         self.detection_range_m = detection_range_m
         self.cell_points_m = grid.points_at(scene.target_altitude_m)
-        self.last_renders: dict[str, np.ndarray] = {}
+        self._solid: torch.Tensor | None = None
 
     # -- learning ---------------------------------------------------------------------
     def observe(self, rgb: np.ndarray, depth_m: np.ndarray, pose: np.ndarray) -> None:
         self.nerf.observe(rgb, depth_m, pose)
+        self._solid = None  # new surfaces
 
     def update(self) -> dict[str, float]:
         t0 = time.perf_counter()
@@ -78,6 +86,7 @@ class NerfBelief(SceneBelief):
                 "keeps every completed step"
             ) from exc
         train_s = time.perf_counter() - t0
+        self._solid = None  # new density estimates
         loss = float(stats.get("loss", np.nan))
         return {
             "loss": loss,
@@ -152,16 +161,27 @@ class NerfBelief(SceneBelief):
                 frac = t[None, :] / length[sl, None].clamp(min=1e-6)
                 keep = t[None, :] < (length[sl, None] - 2 * step_m)
                 points = origin + frac[..., None] * delta[sl, None, :]
-                blocked = grid.query_fine(points) & keep
+                blocked = self._solid_at(points) & keep
                 out[i, sl] = ~blocked.any(dim=1)
         return out.cpu().numpy()
+
+    def _solid_grid(self) -> torch.Tensor:
+        if self._solid is None:
+            grid = self.nerf.occupancy
+            volume = grid.surface.view(1, 1, *grid.dims[::-1].tolist()).float()  # (z, y, x)
+            dilated = F.max_pool3d(volume, kernel_size=3, stride=1, padding=1)
+            self._solid = dilated.reshape(-1) > 0
+        return self._solid
+
+    def _solid_at(self, points_m: torch.Tensor) -> torch.Tensor:
+        flat, inside = self.nerf.occupancy.cell_index(points_m)
+        return self._solid_grid()[flat] & inside
 
     def is_free(self, points_m: np.ndarray) -> np.ndarray:
         points_m = np.asarray(points_m, dtype=np.float64)
         grid = self.nerf.occupancy
         pts = torch.as_tensor(points_m.reshape(-1, 3), dtype=torch.float32, device=grid.device)
-        flat, inside = grid.cell_index(pts)
-        empty = (~grid.fine[flat] & inside).cpu().numpy().reshape(points_m.shape[:-1])
+        empty = (~self._solid_at(pts)).cpu().numpy().reshape(points_m.shape[:-1])
         z = points_m[..., 2]
         return empty & (z >= CLEARANCE_M) & (z <= self.scene.altitude_cap_m)
 
