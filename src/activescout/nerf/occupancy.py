@@ -51,9 +51,15 @@ class OccupancyGrid:
 
     def refresh(self) -> None:
         """Recompute the occupied bits and the coarse (max-pooled) level."""
-        occ = self.surface | ~self.seen | (self.ema > self.threshold)
+        shape = (1, 1, *self.dims[::-1].tolist())  # (z, y, x)
+        # close the seen mask by one cell away from surfaces: rays one cell apart (far
+        # range) or clipping a cell's corner leave single unseen cells inside seen space
+        near_seen = F.max_pool3d(self.seen.view(shape).float(), 3, 1, 1).view(-1) > 0
+        near_surface = F.max_pool3d(self.surface.view(shape).float(), 3, 1, 1).view(-1) > 0
+        seen = self.seen | (near_seen & ~near_surface)
+        occ = self.surface | ~seen | (self.ema > self.threshold)
         self.fine = occ
-        grid = occ.view(1, 1, *self.dims[::-1].tolist()).float()  # (z, y, x)
+        grid = occ.view(shape).float()
         f = self.coarse_factor
         coarse = F.max_pool3d(grid, kernel_size=f, stride=f, ceil_mode=True)
         self.coarse = coarse[0, 0] > 0  # (cz, cy, cx)
