@@ -181,7 +181,7 @@ def test_method_labels():
     assert method_label({"policy": "gt-mi"}) == "gt-mi"
     assert method_label({"policy": "nerf-mi", "nerf_steps": 2000}) == "nerf-mi:2k"
     assert method_label({"policy": "nerf-mi", "nerf_steps": 4000}) == "nerf-mi:4k"
-    assert method_label({"policy": "nerf-mi", "nerf_pretrain": True}) == "nerf-mi:offline"
+    assert method_label({"policy": "nerf-mi", "pretrain_steps": 40}) == "nerf-mi:offline"
 
 
 def _archetypes(rrd: Path) -> tuple[set[str], set[str]]:
