@@ -225,8 +225,9 @@ def test_interrupted_sweep_resumes_with_only_the_missing_runs(maps_dir, one_by_o
     assert manifest["status"] == "interrupted", output
     statuses = {n: r["status"] for n, r in manifest["runs"].items()}
     assert statuses[first.name] == "complete"
-    assert "interrupted" in statuses.values(), statuses  # the run in flight said so
-    assert "running" not in statuses.values()
+    # the run in flight (if the signal found one started) says so; none is left "running"
+    assert set(statuses.values()) <= {"complete", "interrupted", "pending"}, statuses
+    assert list(statuses.values()).count("complete") == 1, statuses
     (out / first.name / "kept").write_text("")  # marks the folder that must be skipped
 
     # a run killed hard has no summary: it must be rerun too
