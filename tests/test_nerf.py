@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from activescout.belief.information import gaussian_mixture_information, occupancy_information
 from activescout.camera import Intrinsics
 from activescout.errors import UserError
 from activescout.maps.synthetic import box_city
@@ -15,9 +16,7 @@ from activescout.nerf import (
     NerfEnsemble,
     NonFiniteLossError,
     city_scene_box,
-    gaussian_information,
     get_profile,
-    occupancy_information,
 )
 
 # box 0 is the one the cameras face; the scene's west (x < -80) is never looked at
@@ -118,10 +117,12 @@ def test_variances_small_on_trained_surface_large_in_unseen_space(scene, trained
     assert np.median(seen["rgb_var"][:, surface]) < 1e-3
     assert np.mean(unseen["depth_mix_var"]) > 10 * np.median(seen["depth_mix_var"][surface])
     assert np.mean(unseen["rgb_mix_var"]) > 2 * np.mean(seen["rgb_mix_var"])
-    i_seen = gaussian_information(seen["rgb"], seen["rgb_var"], 1e-4)
-    i_unseen = gaussian_information(unseen["rgb"], unseen["rgb_var"], 1e-4)
+    i_seen = gaussian_mixture_information(seen["rgb"][:, None], seen["rgb_var"][:, None], 1e-4)
+    i_unseen = gaussian_mixture_information(unseen["rgb"][:, None], unseen["rgb_var"][:, None],
+                                            1e-4)
     assert i_unseen > i_seen
-    assert occupancy_information(unseen["opacity"]) > occupancy_information(seen["opacity"])
+    assert (occupancy_information(unseen["opacity"][:, None])
+            > occupancy_information(seen["opacity"][:, None]))
 
 
 def test_members_differ_where_data_is_thin(scene, trained):

@@ -15,12 +15,7 @@ from activescout.nerf.config import (
     get_profile,
 )
 from activescout.nerf.ensemble import NerfEnsemble, city_scene_box, psnr_db, resolve_device
-from activescout.nerf.mixture import (
-    add_mixture,
-    gaussian_information,
-    mixture_moments,
-    occupancy_information,
-)
+from activescout.nerf.mixture import add_mixture, mixture_moments
 from activescout.nerf.trainer import NonFiniteLossError
 
 __all__ = [
@@ -34,10 +29,8 @@ __all__ = [
     "TrainerConfig",
     "add_mixture",
     "city_scene_box",
-    "gaussian_information",
     "get_profile",
     "mixture_moments",
-    "occupancy_information",
     "psnr_db",
     "resolve_device",
 ]
