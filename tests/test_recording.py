@@ -7,7 +7,7 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from activescout.camera import Intrinsics
 from activescout.recording.mcap_log import EpisodeLog, read_log
-from activescout.recording.metrics import tracking_error_summary
+from activescout.recording.metrics import all_found_step, tracking_error_summary
 
 
 def write_steps(path, n_steps, close=True):
@@ -76,3 +76,10 @@ def test_tracking_error_summary_definitions():
     assert s["te_mean_m"] == pytest.approx((10 + 200) / 2)
     assert s["te_min_m"] == pytest.approx((0 + 100) / 2)
     assert s["te_max_m"] == pytest.approx((20 + 300) / 2)
+
+
+def test_all_found_step_is_where_every_error_stays_below_the_threshold():
+    errors = np.array([[50.0, 90.0], [10.0, 90.0], [30.0, 5.0], [10.0, 5.0], [3.0, 1.0]])
+    assert all_found_step(errors, 20.0) == 3
+    assert all_found_step(errors[:3], 20.0) is None  # still lost at the end
+    assert all_found_step(np.zeros((4, 2)), 20.0) == 0

@@ -21,3 +21,14 @@ def tracking_error_summary(errors_m: np.ndarray) -> dict[str, float]:
         "te_min_m": float(errors_m.min(axis=0).mean()),
         "te_max_m": float(errors_m.max(axis=0).mean()),
     }
+
+
+def all_found_step(errors_m: np.ndarray, threshold_m: float = 20.0) -> int | None:
+    """The paper's exploration figure: the first control step from which every target's
+    error stays below ``threshold_m`` to the end of the run; None if never."""
+    errors_m = np.asarray(errors_m, dtype=np.float64)
+    below = np.all(errors_m < threshold_m, axis=1)
+    if errors_m.size == 0 or not below[-1]:
+        return None
+    broken = np.flatnonzero(~below)
+    return int(broken[-1] + 1) if len(broken) else 0

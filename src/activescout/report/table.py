@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from activescout.recording.metrics import all_found_step
 from activescout.report.runs import Run
 
 KEYS = ["map", "method", "target_policy"]
@@ -37,6 +38,9 @@ def runs_table(runs: list[Run]) -> pd.DataFrame:
                 "planned_steps": (run.summary or {}).get("planned_steps", np.nan),
                 "targets": run.n_targets,
                 **run.tracking_error(),
+                "all_found_step_20m": (
+                    all_found_step(run.errors_m()) if run.steps and run.n_targets else None
+                ),
                 "run": str(run.path),
             }
         )
