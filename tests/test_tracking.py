@@ -161,3 +161,18 @@ def test_tracker_spare_logic(city):
     # Never found: the spare's posterior mean.
     np.testing.assert_allclose(est[3], tracker.bank.estimate()[-1])
     assert tracker.estimates([]).shape == (0, 2)
+
+
+def test_tracker_step_without_prediction_keeps_a_detection_sharp(city):
+    grid = city.grid
+    nothing = np.zeros(grid.n_cells)
+    spread = {}
+    for predict in (True, False):
+        tracker = MultiTargetTracker(grid, corner_ring_kernel())
+        tracker.step(nothing, {0: np.array([150.0, 150.0])})
+        before = tracker.filter_weights()[0].copy()
+        tracker.step(nothing, {}, predict=predict)
+        after = tracker.filter_weights()[0]
+        spread[predict] = np.abs(after - before).sum()
+    assert spread[False] == pytest.approx(0.0, abs=1e-12)
+    assert spread[True] > 0.1

@@ -39,6 +39,9 @@ class EpisodeConfig:
     false_alarm_prob: float = 1e-3
     # tracking
     kernel: str = DEFAULT_KERNEL
+    # control steps between motion predictions of the filters: the ring kernel moves mass
+    # two cells per application, targets walk one edge per step
+    predict_every: int = 1
     # planning
     candidates: int = 10
     particles: int = 10
@@ -82,6 +85,7 @@ class EpisodeConfig:
             "height_px",
             "n_yaws",
             "seen_reset_every",
+            "predict_every",
         ):
             _require(
                 getattr(self, name) > 0,

@@ -121,7 +121,11 @@ class Episode:
                 max_range_m=self.world.detection_range_m,
             )
         with timer("filter"):
-            self.tracker.step(visible, {d.target_index: d.position_m[:2] for d in detections})
+            self.tracker.step(
+                visible,
+                {d.target_index: d.position_m[:2] for d in detections},
+                predict=state.step % cfg.predict_every == 0,
+            )
             self.seen.mark(visible)
             estimates_m = self.tracker.estimates(np.arange(cfg.targets))
         with timer("belief"):

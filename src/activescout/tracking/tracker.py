@@ -23,8 +23,13 @@ class MultiTargetTracker:
             :class:`~activescout.tracking.filter.GridBayesFilter`.
     """
 
-    def __init__(self, grid: FilterGrid, kernel: np.ndarray, detect_prob: float = 0.95,
-                 detection_sigma_m: float | None = None) -> None:
+    def __init__(
+        self,
+        grid: FilterGrid,
+        kernel: np.ndarray,
+        detect_prob: float = 0.95,
+        detection_sigma_m: float | None = None,
+    ) -> None:
         self.bank = GridBayesFilter(grid, 1, kernel, detect_prob, detection_sigma_m)
         self._row_of: dict[int, int] = {}
         self._row_ids: list[int | None] = [None]
@@ -43,15 +48,22 @@ class MultiTargetTracker:
     def spare_row(self) -> int:
         return len(self._row_ids) - 1
 
-    def step(self, visibility: np.ndarray, detections: dict[int, np.ndarray] | None = None) -> None:
-        """One control step: predict every filter, then update with this step's view.
+    def step(
+        self,
+        visibility: np.ndarray,
+        detections: dict[int, np.ndarray] | None = None,
+        predict: bool = True,
+    ) -> None:
+        """One control step: predict every filter (unless ``predict`` is False), then
+        update with this step's view.
 
         Args:
             visibility: (N,) in [0, 1] or bool, cells in view and not occluded.
             detections: target id -> detected position (2,) or (3,) metres.
         """
         detections = detections or {}
-        self.bank.predict()
+        if predict:
+            self.bank.predict()
         for target_id in sorted(detections):
             if target_id not in self._row_of:
                 self._assign_spare(int(target_id))
