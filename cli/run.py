@@ -92,27 +92,30 @@ def run(
     from activescout.episode.runner import run_episode  # heavy (renderer, torch): load on use
 
     console = Console(stderr=True)
-    with Progress(
+    bar = Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
         MofNCompleteColumn(),
         TextColumn("mean TE {task.fields[te]:>7.1f} m"),
         TimeElapsedColumn(),
         console=console,
-    ) as bar:
-        task = bar.add_task(
-            f"{config.map} {config.policy} vs {config.target_policy}",
-            total=config.total_steps,
-            te=float("nan"),
-        )
+    )
+    task = bar.add_task(
+        f"{config.map} {config.policy} vs {config.target_policy}",
+        total=config.total_steps,
+        te=float("nan"),
+    )
+
+    def progress(step: int, total: int, te: float) -> None:
+        bar.start()  # on the first step only (a no-op after): bad input shows no bar
+        bar.update(task, completed=step, te=te)
+
+    try:
         summary = run_episode(
-            config,
-            folder,
-            force=force,
-            live=live,
-            live_address=live_address,
-            progress=lambda step, total, te: bar.update(task, completed=step, te=te),
+            config, folder, force=force, live=live, live_address=live_address, progress=progress
         )
+    finally:
+        bar.stop()
     console.print(
         f"TE mean {summary.get('te_mean_m', float('nan')):.1f} m, "
         f"min {summary.get('te_min_m', float('nan')):.1f} m, "
