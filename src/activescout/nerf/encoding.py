@@ -15,6 +15,7 @@ import math
 import numpy as np
 import torch
 from torch import nn
+from torch.nn import functional as F
 
 from activescout.nerf.config import EncodingConfig
 
@@ -27,10 +28,14 @@ class WeightedGather(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, table: torch.Tensor, idx: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
-        rows = table.index_select(0, idx.reshape(-1)).view(*idx.shape, table.shape[1])
+        # embedding_bag with per-sample weights is the gather and the weighted sum in one
+        # kernel (fbgemm on CPU): ~3x faster than index_select then multiply and sum
+        corners = idx.shape[-1]
+        out = F.embedding_bag(idx.reshape(-1, corners), table, mode="sum",
+                              per_sample_weights=w.reshape(-1, corners).to(table.dtype))
         ctx.save_for_backward(idx, w)
         ctx.table_shape = table.shape
-        return (rows * w.unsqueeze(-1)).sum(-2)
+        return out.view(*idx.shape[:-1], table.shape[1])
 
     @staticmethod
     def backward(ctx, grad_out: torch.Tensor):
@@ -118,25 +123,29 @@ class PlaneEncoding(Encoding):
         self.out_dim = f * (self.n_planes + self.n_lines)
 
     def forward(self, points_m: torch.Tensor) -> torch.Tensor:
-        p = self.local(points_m)
-        ca = p[:, self.axes_a] * self.scale_a  # (N, G) in texels
-        cb = p[:, self.axes_b] * self.scale_b
-        ia = torch.clamp(ca.floor(), max=(self.n_a - 2).to(ca.dtype)).clamp(min=0)
-        ib = torch.clamp(cb.floor(), max=(self.n_b - 2).to(cb.dtype)).clamp(min=0)
+        # plane-major layout (G, N, corners): the backward scatter-add then walks one
+        # table after the other over spatially sorted points (2x faster than point-major)
+        p = self.local(points_m).T  # (3, N)
+        ca = p[self.axes_a] * self.scale_a[:, None]  # (G, N) in texels
+        cb = p[self.axes_b] * self.scale_b[:, None]
+        ia = torch.clamp(ca.floor(), max=(self.n_a - 2).to(ca.dtype)[:, None]).clamp(min=0)
+        ib = torch.clamp(cb.floor(), max=(self.n_b - 2).to(cb.dtype)[:, None]).clamp(min=0)
         fa, fb = ca - ia, cb - ib
-        base = self.offsets + ib.long() * self.n_a + ia.long()
-        idx = torch.stack([base, base + 1, base + self.n_a, base + self.n_a + 1], dim=-1)
+        n_a = self.n_a[:, None]
+        base = self.offsets[:, None] + ib.long() * n_a + ia.long()
+        idx = torch.stack([base, base + 1, base + n_a, base + n_a + 1], dim=-1)
         w = torch.stack([(1 - fa) * (1 - fb), fa * (1 - fb), (1 - fa) * fb, fa * fb], dim=-1)
-        feats = [WeightedGather.apply(self.plane_table, idx, w).flatten(1)]
+        feats = [WeightedGather.apply(self.plane_table, idx, w)]  # (G, N, F)
         if self.n_lines:
-            cz = p[:, 2:3] * self.scale_z
-            iz = torch.clamp(cz.floor(), max=(self.n_z - 2).to(cz.dtype)).clamp(min=0)
+            cz = p[2:3] * self.scale_z[:, None]  # (L, N)
+            iz = torch.clamp(cz.floor(), max=(self.n_z - 2).to(cz.dtype)[:, None]).clamp(min=0)
             fz = cz - iz
-            zb = self.z_off + iz.long()
+            zb = self.z_off[:, None] + iz.long()
             idx_z = torch.stack([zb, zb + 1], dim=-1)
             w_z = torch.stack([1 - fz, fz], dim=-1)
-            feats.append(WeightedGather.apply(self.line_table, idx_z, w_z).flatten(1))
-        return torch.cat(feats, dim=1)
+            feats.append(WeightedGather.apply(self.line_table, idx_z, w_z))
+        # (N, (G + L) * F): per point, the features of each plane then of each line
+        return torch.cat(feats, dim=0).permute(1, 0, 2).reshape(points_m.shape[0], -1)
 
 
 def _uniform(shape: tuple[int, int], scale: float, generator: torch.Generator) -> torch.Tensor:
