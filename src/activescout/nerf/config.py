@@ -80,6 +80,7 @@ class SamplerConfig:
     coarse_keep: int = 24
     fine_step_m: float = 1.0
     fine_keep: int = 24
+    occ_mark_rays_px: int = 80  # at most this many rays per image side march seen space
     occ_threshold: float = 0.01  # density (1/m) below which an observed cell is empty
     occ_decay: float = 0.9
     occ_update_every: int = 16

@@ -25,10 +25,10 @@ CHECKPOINT_VERSION = 1
 #: rays whose transmittance is above this after a marching pass march on
 TERMINATE_TRANSMITTANCE = 1e-3
 MAX_PASSES = 4
-#: pieces evaluated per group before dead rays are dropped
-EVAL_GROUP = 6
 #: points per chunk when marking the cells a camera has seen through
 MARK_CHUNK_POINTS = 1 << 22
+#: pieces evaluated per group before dead rays are dropped
+EVAL_GROUP = 6
 
 
 def resolve_device(device: str | torch.device) -> torch.device:
@@ -163,29 +163,42 @@ class NerfEnsemble:
 
     @torch.no_grad()
     def _mark_seen(self, depth_m: np.ndarray, pose: np.ndarray, intr: Intrinsics) -> None:
-        """Mark the cells this image's rays crossed (up to just before the surface). Every
-        pixel's ray, one point per cell length: subsampled rays would leave unseen gaps
-        between them at long range, which the renderer would then have to march."""
+        """Mark the cells this image's rays crossed (up to just before the surface) as
+        seen, one point per cell length, and the cells of its surface points as surface.
+
+        Every surface point is marked (visibility and free space rest on them), but only
+        a lattice of about ``occ_mark_rays_px`` rays per image side marches the free
+        space (every 4th pixel at 320 px: 16x fewer points), from a random pixel offset
+        per image: the scout's consecutive images overlap almost
+        entirely, so the offsets fill the gaps one lattice would leave at long range,
+        and the grid's one-cell closure fills the rest (tests/test_nerf_scout.py)."""
+        stride = max(1, round(max(intr.width_px, intr.height_px)
+                              / self.cfg.sampler.occ_mark_rays_px))
+        oy, ox = self.rng.integers(0, stride, size=2)
         o, d = world_rays(pose, intr)
-        o = torch.tensor(o.reshape(-1, 3), dtype=torch.float32)
-        d = torch.tensor(d.reshape(-1, 3), dtype=torch.float32)
-        depth = torch.tensor(depth_m.reshape(-1))
-        o, d, depth = o.to(self.device), d.to(self.device), depth.to(self.device)
+        hit = depth_m > 0
+        surface = o[hit] + depth_m[hit, None] * d[hit]
+        o, d, depth = (a[oy::stride, ox::stride] for a in (o, d, depth_m))
+        o, d = self._tensor(o.reshape(-1, 3)), self._tensor(d.reshape(-1, 3))
+        depth = self._tensor(depth.reshape(-1))
         _, t_far = ray_box(o, d, self.occupancy.lo, self.occupancy.hi)
         dn = d.norm(dim=-1)
         cell = float(self.occupancy.cell.min())
         end = torch.where(depth > 0, depth - 1.5 * cell / dn, t_far)
         step = cell / dn
         n = int(torch.clamp(end / step, min=0).max().ceil()) + 1
-        surface = o[depth > 0] + depth[depth > 0, None] * d[depth > 0]
         chunk = max(1, MARK_CHUNK_POINTS // max(n, 1))
-        for i in range(0, len(o), chunk):
+        no_points = torch.zeros(0, 3, device=self.device)
+        for i in range(0, len(o), chunk):  # memory bound, not a loop over rays
             sl = slice(i, i + chunk)
             t = step[sl, None] * (torch.arange(n, device=self.device) + 0.5)
-            keep = t < end[sl, None]
             pts = o[sl, None] + t[..., None] * d[sl, None]
-            self.occupancy.mark(pts[keep], surface[:0], refresh=False)
-        self.occupancy.mark(surface[:0], surface)
+            self.occupancy.mark(pts[t < end[sl, None]], no_points)
+        self.occupancy.mark(no_points, self._tensor(surface))
+
+    def _tensor(self, array: np.ndarray) -> torch.Tensor:
+        return torch.as_tensor(np.ascontiguousarray(array), dtype=torch.float32,
+                               device=self.device)
 
     # --- training ----------------------------------------------------------------------
     def train(self, steps: int) -> dict[str, float]:
@@ -363,10 +376,16 @@ class NerfEnsemble:
             return np.ones((self.members, 0))
         return torch.cat(out, dim=1).clamp(0, 1).cpu().numpy()
 
-    def psnr(self, views: int | Sequence[tuple[np.ndarray, np.ndarray]] = 20) -> float:
+    def psnr(self, views: int | Sequence[tuple[np.ndarray, np.ndarray]] = 20,
+             pixels: int | None = None) -> float:
         """Mean PSNR (dB) of the ensemble-mean colour against the true images: ``views`` is
         a list of (rgb uint8, pose), or a number n for the n most recent observed images
-        (the paper's Figure 7 metric uses the 20 most recent)."""
+        (the paper's Figure 7 metric uses the 20 most recent). With ``pixels``, each of
+        the n most recent images is scored on that many of its pixels, drawn at random
+        (the same ones for the same buffer): an unbiased estimate of its error at a
+        fraction of the cost of rendering it whole, which an episode pays every phase."""
+        if pixels is not None and isinstance(views, int | np.integer):
+            return self._psnr_sampled(int(views), int(pixels))
         pairs = self._views(views)
         values = []
         for rgb, pose in pairs:
@@ -374,6 +393,20 @@ class NerfEnsemble:
             pred = self.render(pose, intr)["rgb_mean"]
             values.append(psnr_db(pred, rgb.astype(np.float32) / 255.0))
         return float(np.mean(values))
+
+    def _psnr_sampled(self, n_views: int, pixels: int) -> float:
+        self._views(n_views)  # the same checks
+        b = self.buffer
+        images = torch.arange(max(0, b.n - n_views), b.n, device=self.device)
+        # its own generator: evaluating must not change what training draws next
+        gen = torch.Generator().manual_seed(self.seed * 1_000_003 + b.n)
+        pixel = torch.randint(b.pixels, (len(images), pixels), generator=gen).to(self.device)
+        image = images[:, None].expand(-1, pixels).reshape(-1)
+        o, d = b.rays(image, pixel.reshape(-1))
+        pred = self._render_rays(o, d)["rgb"].mean(0).view(len(images), pixels, 3)
+        true = b.rgb.view(-1, 3)[image * b.pixels + pixel.reshape(-1)].float() / 255.0
+        mse = ((pred - true.view(len(images), pixels, 3)) ** 2).mean(dim=(1, 2))
+        return float((10.0 * torch.log10(1.0 / mse.clamp(min=1e-10))).mean())
 
     def _views(self, views) -> list[tuple[np.ndarray, np.ndarray]]:
         if isinstance(views, int | np.integer):

@@ -36,7 +36,21 @@ class OccupancyGrid:
         self.ema = torch.zeros(n, device=device)
         self.seen = torch.zeros(n, dtype=torch.bool, device=device)
         self.surface = torch.zeros(n, dtype=torch.bool, device=device)
-        self.refresh()
+        self._stale = True
+
+    # the occupied bits are derived from seen / surface / ema; many images are marked
+    # between two queries (one per control step), so they are recomputed only when read
+    @property
+    def fine(self) -> torch.Tensor:
+        if self._stale:
+            self.refresh()
+        return self._fine
+
+    @property
+    def coarse(self) -> torch.Tensor:
+        if self._stale:
+            self.refresh()
+        return self._coarse
 
     # --- cell indexing ---------------------------------------------------------------
     def cell_index(self, points_m: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -58,11 +72,12 @@ class OccupancyGrid:
         near_surface = F.max_pool3d(self.surface.view(shape).float(), 3, 1, 1).view(-1) > 0
         seen = self.seen | (near_seen & ~near_surface)
         occ = self.surface | ~seen | (self.ema > self.threshold)
-        self.fine = occ
+        self._fine = occ
         grid = occ.view(shape).float()
         f = self.coarse_factor
         coarse = F.max_pool3d(grid, kernel_size=f, stride=f, ceil_mode=True)
-        self.coarse = coarse[0, 0] > 0  # (cz, cy, cx)
+        self._coarse = coarse[0, 0] > 0  # (cz, cy, cx)
+        self._stale = False
 
     def query_fine(self, points_m: torch.Tensor) -> torch.Tensor:
         flat, inside = self.cell_index(points_m)
@@ -78,8 +93,7 @@ class OccupancyGrid:
         return self.coarse[ijk[..., 2], ijk[..., 1], ijk[..., 0]] & inside
 
     # --- updates ---------------------------------------------------------------------
-    def mark(self, free_points_m: torch.Tensor, surface_points_m: torch.Tensor,
-             refresh: bool = True) -> None:
+    def mark(self, free_points_m: torch.Tensor, surface_points_m: torch.Tensor) -> None:
         """Cells holding ``free_points_m`` (in front of an observed surface) become seen;
         cells holding ``surface_points_m`` become surface."""
         flat, inside = self.cell_index(free_points_m)
@@ -87,8 +101,7 @@ class OccupancyGrid:
         flat, inside = self.cell_index(surface_points_m)
         self.seen[flat[inside]] = True
         self.surface[flat[inside]] = True
-        if refresh:
-            self.refresh()
+        self._stale = True
 
     @torch.no_grad()
     def update(self, density_fn: Callable[[torch.Tensor], torch.Tensor], n_cells: int,
@@ -108,7 +121,7 @@ class OccupancyGrid:
         sigma = density_fn(points)
         old = self.ema[candidates]
         self.ema[candidates] = torch.maximum(old * self.decay, sigma)
-        self.refresh()
+        self._stale = True
 
     def state_dict(self) -> dict:
         return {"ema": self.ema.cpu(), "seen": self.seen.cpu(), "surface": self.surface.cpu()}
@@ -117,4 +130,4 @@ class OccupancyGrid:
         self.ema = state["ema"].to(self.device)
         self.seen = state["seen"].to(self.device)
         self.surface = state["surface"].to(self.device)
-        self.refresh()
+        self._stale = True
