@@ -42,11 +42,14 @@ CLEARANCE_M = 5.0
 SEGMENT_CHUNK = 1 << 21  # samples per chunk of the occlusion march (memory bound)
 MAX_OCCUPIED_POINTS = 50_000  # per recorded snapshot of the occupancy grid
 CHECKPOINT = "nerf.pt"
+#: pixels per image of the PSNR after each phase: within ~0.2 dB of whole images on
+#: philly_cc at ~1/50 of the rendering (a whole 320 x 320 NeRF view costs seconds here)
+PSNR_PIXELS = 1024
 
 
 class NerfBelief(SceneBelief):
     name = "nerf"
-    metric_names = ("loss", "psnr_db", "train_s", "images")
+    metric_names = ("loss", "psnr_db", "train_s", "psnr_s", "images")
 
     def __init__(
         self,
@@ -87,11 +90,12 @@ class NerfBelief(SceneBelief):
             ) from exc
         train_s = time.perf_counter() - t0
         self._solid = None  # new density estimates
-        loss = float(stats.get("loss", np.nan))
+        psnr_db = self.nerf.psnr(self.psnr_views, pixels=PSNR_PIXELS)
         return {
-            "loss": loss,
-            "psnr_db": self.nerf.psnr(self.psnr_views),
+            "loss": float(stats.get("loss", np.nan)),
+            "psnr_db": psnr_db,
             "train_s": train_s,
+            "psnr_s": time.perf_counter() - t0 - train_s,
             "images": float(self.nerf.n_images),
         }
 
@@ -130,8 +134,12 @@ class NerfBelief(SceneBelief):
         snapped, which = np.unique(
             np.round(poses[:, :3] / OCCLUSION_SNAP_M), axis=0, return_inverse=True
         )
-        clear = self.clear_lines(snapped * OCCLUSION_SNAP_M, self.cell_points_m)
-        return (in_fov & clear[which.ravel()]).astype(np.float64)
+        which = which.ravel()
+        # only the lines some pose of the snapped origin could see need marching
+        wanted = np.zeros((len(snapped), in_fov.shape[1]), dtype=bool)
+        np.logical_or.at(wanted, which, in_fov)
+        clear = self.clear_lines(snapped * OCCLUSION_SNAP_M, self.cell_points_m, wanted)
+        return (in_fov & clear[which]).astype(np.float64)
 
     def _in_fov_turn(self, poses: np.ndarray) -> np.ndarray:
         turned = yaw_turn(poses, self.n_yaws)
@@ -143,27 +151,37 @@ class NerfBelief(SceneBelief):
         return out
 
     @torch.no_grad()
-    def clear_lines(self, origins_m: np.ndarray, targets_m: np.ndarray) -> np.ndarray:
-        """(O, T) bool: no occupied voxel on the segment from each origin to each target,
-        sampled every half voxel and stopping one voxel short of the target."""
+    def clear_lines(self, origins_m: np.ndarray, targets_m: np.ndarray,
+                    wanted: np.ndarray | None = None) -> np.ndarray:
+        """(O, T) bool: no solid voxel on the segment from each origin to each target,
+        sampled every voxel length and stopping two voxels short of the target (the
+        solid grid is at least three voxels thick, so no step skips it). Only the pairs
+        ``wanted`` (O, T) are marched; the others come back False."""
         grid = self.nerf.occupancy
-        step_m = 0.5 * float(grid.cell.min())
+        step_m = float(grid.cell.min())
+        if wanted is None:
+            wanted = np.ones((len(origins_m), len(targets_m)), dtype=bool)
+        pair_o, pair_t = np.nonzero(wanted)
         origins = torch.as_tensor(origins_m, dtype=torch.float32, device=grid.device)
         targets = torch.as_tensor(targets_m, dtype=torch.float32, device=grid.device)
-        out = torch.ones(len(origins), len(targets), dtype=torch.bool, device=grid.device)
-        for i, origin in enumerate(origins):
-            delta = targets - origin
-            length = delta.norm(dim=-1)
+        pair_o = torch.as_tensor(pair_o, device=grid.device)
+        pair_t = torch.as_tensor(pair_t, device=grid.device)
+        delta = targets[pair_t] - origins[pair_o]
+        length = delta.norm(dim=-1)
+        clear = torch.ones(len(pair_o), dtype=torch.bool, device=grid.device)
+        if len(pair_o):
             n = int(torch.ceil(length.max() / step_m)) + 1
-            t = torch.arange(n, device=grid.device, dtype=torch.float32) * step_m
-            for lo in range(0, len(targets), max(1, SEGMENT_CHUNK // n)):
-                sl = slice(lo, lo + max(1, SEGMENT_CHUNK // n))
-                frac = t[None, :] / length[sl, None].clamp(min=1e-6)
+            t = (torch.arange(n, device=grid.device, dtype=torch.float32) + 0.5) * step_m
+            chunk = max(1, SEGMENT_CHUNK // n)
+            for lo in range(0, len(pair_o), chunk):  # memory bound, not a loop over lines
+                sl = slice(lo, lo + chunk)
                 keep = t[None, :] < (length[sl, None] - 2 * step_m)
-                points = origin + frac[..., None] * delta[sl, None, :]
-                blocked = self._solid_at(points) & keep
-                out[i, sl] = ~blocked.any(dim=1)
-        return out.cpu().numpy()
+                frac = t[None, :] / length[sl, None].clamp(min=1e-6)
+                points = origins[pair_o[sl], None] + frac[..., None] * delta[sl, None, :]
+                clear[sl] = ~(self._solid_at(points) & keep).any(dim=1)
+        out = np.zeros(wanted.shape, dtype=bool)
+        out[wanted] = clear.cpu().numpy()
+        return out
 
     def _solid_grid(self) -> torch.Tensor:
         if self._solid is None:
