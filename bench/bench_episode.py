@@ -19,6 +19,7 @@ import pandas as pd
 
 from activescout.episode.config import EpisodeConfig
 from activescout.episode.runner import run_episode
+from activescout.sweep import parse_sets
 
 BUDGET_S = {"gt-mi": 300.0, "gt-map": 300.0, "nerf-mi": 1800.0, "nerf-map": 1800.0}
 
@@ -29,9 +30,12 @@ def main() -> None:
     parser.add_argument("--map", default="philly_cc")
     parser.add_argument("--planning-steps", type=int, default=40)
     parser.add_argument("--seed", type=int, default=88)
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                        help="any other EpisodeConfig field, e.g. --set nerf_steps=100")
     args = parser.parse_args()
     config = EpisodeConfig(
-        map=args.map, policy=args.policy, planning_steps=args.planning_steps, seed=args.seed
+        map=args.map, policy=args.policy, planning_steps=args.planning_steps, seed=args.seed,
+        **parse_sets(args.set),
     )
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
@@ -39,13 +43,16 @@ def main() -> None:
         wall_s = time.perf_counter() - t0
         metrics = pd.read_csv(Path(tmp) / "run" / "metrics.csv")
     phases = {c[5:-2]: metrics[c].sum() for c in metrics.columns if c.startswith("time_")}
+    if "belief_train_s" in metrics:  # the NeRF's update: training, then its PSNR
+        phases["  of which train"] = metrics["belief_train_s"].sum()
+        phases["  of which psnr"] = metrics["belief_psnr_s"].sum()
     print(
         f"{args.policy} on {args.map}: {summary['steps']} control steps in {wall_s:.1f} s "
         f"({wall_s / summary['steps'] * 1e3:.0f} ms/step); TE mean {summary['te_mean_m']:.1f} m"
     )
     for phase, seconds in sorted(phases.items(), key=lambda kv: -kv[1]):
         print(f"  {phase:<14} {seconds:8.1f} s  {100 * seconds / wall_s:5.1f} %")
-    other = wall_s - sum(phases.values())
+    other = wall_s - sum(v for k, v in phases.items() if not k.startswith(" "))
     print(f"  {'other':<14} {other:8.1f} s  {100 * other / wall_s:5.1f} %")
     budget = BUDGET_S[args.policy] * args.planning_steps / 40
     print(f"wall / budget = {wall_s / budget:.2f} (budget {budget:.0f} s)")

@@ -54,6 +54,16 @@ def run(
         help="NeRF training steps after the survey and each planning step (4000: the "
         "paper's NeRF:4k). [default: the profile's]",
     ),
+    pretrain_steps: int = typer.Option(
+        None,
+        help="The paper's offline variant: first fly this many planning steps of nerf-mi "
+        "(own seed) and start the episode from that NeRF. [default: 0, none]",
+    ),
+    pretrain_nerf_steps: int = typer.Option(
+        None,
+        help="Training steps per phase of the pretraining flight (the paper: 4000, then "
+        "--nerf-steps 2000). [default: the profile's]",
+    ),
     nerf_profile: str = typer.Option(None, help="NeRF profile: cpu-fast, paper or tiny."),
     device: str = typer.Option(None, help="Where the NeRF trains: auto, cpu or cuda."),
     force: bool = typer.Option(False, help="Replace an existing run folder."),
@@ -82,6 +92,8 @@ def run(
         kernel=kernel,
         record_images=record_images,
         nerf_steps=nerf_steps,
+        pretrain_steps=pretrain_steps,
+        pretrain_nerf_steps=pretrain_nerf_steps,
         nerf_profile=nerf_profile,
         device=device,
     )
@@ -108,7 +120,7 @@ def run(
 
     def progress(step: int, total: int, te: float) -> None:
         bar.start()  # on the first step only (a no-op after): bad input shows no bar
-        bar.update(task, completed=step, te=te)
+        bar.update(task, completed=step, total=total, te=te)
 
     try:
         summary = run_episode(

@@ -122,3 +122,72 @@ def test_unknown_nerf_profile_is_refused(tmp_path, small_city, nerf_config):
     with pytest.raises(UserError, match="profile"):
         run_episode(nerf_config.override(nerf_profile="huge"), tmp_path / "run", city=small_city)
     assert not (tmp_path / "run").exists()
+
+
+def test_offline_variant_starts_from_the_pretraining_flights_nerf(tmp_path, small_city,
+                                                                  nerf_config):
+    from activescout.report.runs import find_runs, method_label
+
+    torch.set_num_threads(1)
+    config = nerf_config.override(pretrain_steps=1, pretrain_nerf_steps=20, planning_steps=1)
+    seen_steps = []
+    summary = run_episode(config, tmp_path / "run", city=small_city,
+                          progress=lambda step, total, te: seen_steps.append((step, total)))
+    assert summary["status"] == "complete"
+    run = tmp_path / "run"
+    pre = config.pretrain_config
+    assert pre.seed != config.seed and pre.planning_steps == 1
+    pre_metrics = pd.read_csv(run / "pretrain_metrics.csv")
+    assert len(pre_metrics) == pre.total_steps
+    assert (run / "pretrain_nerf.pt").exists() and (run / "pretrain_episode.mcap").exists()
+    metrics = pd.read_csv(run / "metrics.csv")
+    assert len(metrics) == config.total_steps
+    # the episode's NeRF holds the pretraining images before its own
+    first_images = metrics["belief_images"].dropna().iloc[0]
+    assert first_images == pre.total_steps + config.survey_images
+    # one progress bar over both flights
+    grand = pre.total_steps + config.total_steps
+    assert seen_steps[-1] == (grand, grand) and all(t == grand for _, t in seen_steps)
+    assert find_runs([tmp_path]) == [run.resolve()]  # the pretraining is not a run
+    saved = json.loads((run / "config.json").read_text())["config"]
+    assert saved["pretrain_nerf_steps"] == 20 and method_label(saved) == "nerf-mi:offline"
+
+
+def test_pretraining_needs_a_nerf_policy(tiny_config):
+    with pytest.raises(UserError, match="pretrain"):
+        tiny_config.override(policy="gt-mi", pretrain_steps=2)
+
+
+def test_sampled_psnr_estimates_the_whole_image_psnr(trained_belief):
+    _, _, belief = trained_belief
+    whole = belief.nerf.psnr(4)
+    sampled = belief.nerf.psnr(4, pixels=1024)
+    assert abs(sampled - whole) < 1.0, (sampled, whole)
+    assert belief.nerf.psnr(4, pixels=1024) == sampled  # the same pixels each time
+
+
+def test_strided_seen_marking_covers_what_every_pixel_marks():
+    """Every 4th ray per axis at 320 px, from a random offset per image, then the one-cell
+    closure: on a survey's overlapping views (a yaw turn, as every episode starts),
+    nearly all the free space that marching every pixel's ray finds."""
+    import dataclasses
+
+    from activescout.sim import World
+
+    city = box_city(BOXES, extent_m=100.0, cells=20, altitude_cap_m=80.0)
+    world = World(city, Intrinsics(320, 320))
+    poses = [np.array([-20.0, -20.0, 60.0, yaw, -35.0]) for yaw in np.arange(0, 360, 15)]
+    free, surface = {}, {}
+    for stride, rays_px in ((1, 320), (4, 80)):
+        base = get_profile("tiny")
+        cfg = dataclasses.replace(
+            base, sampler=dataclasses.replace(base.sampler, occ_mark_rays_px=rays_px))
+        nerf = NerfEnsemble(city_scene_box(city), cfg, seed=3, map_name="boxes")
+        for pose in poses:
+            nerf.observe(*world.render(pose), pose)
+        free[stride] = ~nerf.occupancy.fine  # seen, empty, after the closure
+        surface[stride] = nerf.occupancy.surface
+    assert free[1].sum() > 10_000
+    covered = (free[4] & free[1]).sum() / free[1].sum()
+    assert covered > 0.9, float(covered)
+    assert torch.equal(surface[4], surface[1])  # every surface point is marked

@@ -11,6 +11,8 @@ import tomllib
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
+import numpy as np
+
 from activescout.errors import UserError
 from activescout.targets import TARGET_POLICIES
 from activescout.tracking import DEFAULT_KERNEL, KERNELS
@@ -54,6 +56,10 @@ class EpisodeConfig:
     # NeRF scout (nerf-mi / nerf-map)
     nerf_profile: str = "cpu-fast"
     nerf_steps: int = 0  # training steps after the survey and each planning step; 0 = profile's
+    # the paper's offline variant: first a nerf-mi flight of this many planning steps
+    # (its own survey, targets and seed), whose NeRF the episode then starts from
+    pretrain_steps: int = 0
+    pretrain_nerf_steps: int = 0  # training steps per phase of that flight; 0 = profile's
     device: str = "auto"  # auto, cpu or cuda
     scoring_px: int = 16  # resolution of the ensemble renders that score candidate views
     nerf_render_px: int = 80  # resolution of the NeRF view recorded at each planning step
@@ -105,6 +111,15 @@ class EpisodeConfig:
         _require(self.visibility_px >= 0, f"--visibility-px must be >= 0, got {self.visibility_px}")
         _require(self.nerf_steps >= 0, f"--nerf-steps must be >= 0, got {self.nerf_steps}")
         _require(
+            self.pretrain_steps >= 0 and self.pretrain_nerf_steps >= 0,
+            "--pretrain-steps and --pretrain-nerf-steps must be >= 0",
+        )
+        _require(
+            not self.pretrain_steps or self.uses_nerf,
+            f"--pretrain-steps pretrains a NeRF; policy {self.policy!r} has none: use "
+            "nerf-mi or nerf-map",
+        )
+        _require(
             self.device in ("auto", "cpu", "cuda") or self.device.startswith("cuda:"),
             f"unknown device {self.device!r}; use auto, cpu or cuda",
         )
@@ -121,6 +136,23 @@ class EpisodeConfig:
     @property
     def total_steps(self) -> int:
         return self.survey_images + self.planning_steps * self.control_steps
+
+    @property
+    def pretrain_config(self) -> EpisodeConfig | None:
+        """The offline variant's pretraining flight: MI flight over the NeRF, with a seed
+        derived from this one (other targets, another survey), no pretraining of its own."""
+        if not self.pretrain_steps:
+            return None
+        seed = int(np.random.SeedSequence([self.seed, 1]).generate_state(1)[0])
+        return replace(
+            self,
+            policy="nerf-mi",
+            planning_steps=self.pretrain_steps,
+            nerf_steps=self.pretrain_nerf_steps,
+            pretrain_steps=0,
+            pretrain_nerf_steps=0,
+            seed=seed,
+        )
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -169,9 +169,12 @@ class Episode:
                 rng=self.rng,
             )
             poses = self._clear_of_buildings(trajectory.poses)
-        self.recorder.belief_snapshot(
-            self.state.step, self.state.pose, self.belief.snapshot(self.state.pose)
-        )
+        with timer("snapshot"):
+            snapshot = self.belief.snapshot(self.state.pose)
+        self.recorder.belief_snapshot(self.state.step, self.state.pose, snapshot)
+        # "planning" keeps the rest: candidates, detection terms, the choice
+        timer.seconds.update(plan.seconds)
+        timer.seconds["planning"] -= sum(plan.seconds.values())
         self.recorder.planning_step(
             self.state.step,
             self.state.planning_step,

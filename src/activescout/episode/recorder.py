@@ -10,7 +10,9 @@ from activescout.camera import POSE_FIELDS
 from activescout.recording.mcap_log import EpisodeLog
 from activescout.recording.run_folder import CsvTable
 
-PLAN_PHASES = ("belief_update", "planning", "trajectory")
+PLAN_PHASES = (
+    "belief_update", "visibility", "scene_scoring", "planning", "trajectory", "snapshot"
+)
 STEP_PHASES = ("targets", "render", "filter", "belief", "recording")
 FILTER_FLOOR = 1e-3  # filter cells below this fraction of their filter's peak are not logged
 

@@ -17,6 +17,8 @@ from activescout.recording import run_folder as rf
 from activescout.recording.mcap_log import EpisodeLog
 from activescout.recording.metrics import tracking_error_summary
 
+PRETRAIN_PREFIX = "pretrain_"  # the offline variant's pretraining flight, beside the run
+
 
 def run_episode(
     config: EpisodeConfig,
@@ -39,24 +41,24 @@ def run_episode(
     belief = _belief(config, city)
     run_dir = rf.prepare_run_dir(run_dir, force)
     rf.write_json(run_dir / rf.CONFIG, _resolved_config(config, belief))
-    intrinsics = Intrinsics(config.width_px, config.height_px, config.hfov_deg)
-    recorder = EpisodeRecorder(
-        EpisodeLog(run_dir / rf.LOG, intrinsics),
-        rf.CsvTable(run_dir / rf.METRICS),
-        rf.CsvTable(run_dir / rf.PLANNING),
-        city.grid,
-        city.scene.target_altitude_m,
-        config.record_images,
-        belief_metrics=getattr(belief, "metric_names", ()),
-    )
+    recorder = _recorder(run_dir, "", config, city, belief)
     if live:
         from activescout.report.live import RerunLiveSink, TeeRecorder  # rerun: on use only
 
+        intrinsics = Intrinsics(config.width_px, config.height_px, config.hfov_deg)
         sink = RerunLiveSink(city, intrinsics, address=live_address, recording_id=run_dir.name)
         recorder = TeeRecorder(recorder, sink)
-    episode = Episode(config, city, recorder, belief=belief, progress=progress)
+    pre = config.pretrain_config
+    offset = pre.total_steps if pre else 0
+    main_progress = None
+    if progress:
+        def main_progress(step: int, total: int, te: float) -> None:
+            progress(offset + step, offset + total, te)
+    episode = Episode(config, city, recorder, belief=belief, progress=main_progress)
     started, status, error = time.perf_counter(), "failed", ""
     try:
+        if pre:
+            _pretrain(pre, city, belief, run_dir, progress, offset + config.total_steps)
         episode.run()
         episode.belief.save(run_dir)
         status = "complete"
@@ -71,6 +73,38 @@ def run_episode(
         summary = _summary(episode, recorder, status, error, time.perf_counter() - started)
         rf.write_json(run_dir / rf.SUMMARY, summary)
     return summary
+
+
+def _recorder(run_dir: Path, prefix: str, config: EpisodeConfig, city: CityMap, belief
+              ) -> EpisodeRecorder:
+    intrinsics = Intrinsics(config.width_px, config.height_px, config.hfov_deg)
+    return EpisodeRecorder(
+        EpisodeLog(run_dir / f"{prefix}{rf.LOG}", intrinsics),
+        rf.CsvTable(run_dir / f"{prefix}{rf.METRICS}"),
+        rf.CsvTable(run_dir / f"{prefix}{rf.PLANNING}"),
+        city.grid,
+        city.scene.target_altitude_m,
+        config.record_images,
+        belief_metrics=getattr(belief, "metric_names", ()),
+    )
+
+
+def _pretrain(pre: EpisodeConfig, city: CityMap, belief, run_dir: Path,
+              progress: ProgressFn | None, grand_total: int) -> None:
+    """The offline variant: fly ``pre`` (MI over the same NeRF belief, its own seed) and
+    keep what the NeRF learned. Recorded beside the run as ``pretrain.*`` files (a
+    recording of its own, not a run: reports do not count it); its NeRF is saved as
+    ``pretrain_nerf.pt``."""
+    steps_per_phase = belief.steps_per_phase
+    belief.steps_per_phase = pre.nerf_steps or belief.nerf.cfg.steps_per_phase
+    recorder = _recorder(run_dir, PRETRAIN_PREFIX, pre, city, belief)
+    bar = (lambda step, _total, te: progress(step, grand_total, te)) if progress else None
+    try:
+        Episode(pre, city, recorder, belief=belief, progress=bar).run()
+    finally:
+        recorder.close()
+        belief.steps_per_phase = steps_per_phase
+    belief.nerf.save(run_dir / f"{PRETRAIN_PREFIX}nerf.pt")
 
 
 def _load_map(name: str) -> CityMap:
@@ -91,6 +125,8 @@ def _belief(config: EpisodeConfig, city: CityMap):
 def _resolved_config(config: EpisodeConfig, belief) -> dict:
     if belief is not None and not config.nerf_steps:
         config = config.override(nerf_steps=belief.steps_per_phase)  # the profile's
+    if belief is not None and config.pretrain_steps and not config.pretrain_nerf_steps:
+        config = config.override(pretrain_nerf_steps=belief.nerf.cfg.steps_per_phase)
     return {
         "config": config.to_dict(),
         "depth": {"kind": DEPTH_KIND, "sky_m": SKY_DEPTH_M},

@@ -7,7 +7,8 @@ the objective (mutual information or the greedy MAP baseline) and the choice rul
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -27,6 +28,7 @@ class Plan:
     scene_terms: dict[str, np.ndarray]  # term -> (W,)
     scores: np.ndarray  # (W,) the objective
     chosen: int
+    seconds: dict[str, float] = field(default_factory=dict)  # wall time per part
 
     @property
     def goal(self) -> np.ndarray:
@@ -63,13 +65,19 @@ class ScoutPlanner:
             n_particles=self.n_particles,
         )
         flat = particles.reshape(-1, 5)
+        t0 = time.perf_counter()
         visibility = belief.visible_cells_turn(flat)
+        t1 = time.perf_counter()
         detection = self._detection_terms(weights, visibility)
         detection = detection.reshape(self.n_waypoints, self.n_particles, -1).mean(axis=1)
+        t2 = time.perf_counter()
         scene_terms = self._scene_terms(belief, flat)
+        t3 = time.perf_counter()
         scores = self._scores(detection, scene_terms)
         chosen = choose(scores, rng, rule=self.choice_rule)
-        return Plan(particles, particles[:, 0], detection, scene_terms, scores, int(chosen))
+        seconds = {"visibility": t1 - t0, "scene_scoring": t3 - t2}
+        return Plan(particles, particles[:, 0], detection, scene_terms, scores, int(chosen),
+                    seconds)
 
     def _detection_terms(self, weights: np.ndarray, visibility: np.ndarray) -> np.ndarray:
         if self.objective == "map":
