@@ -32,7 +32,12 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=88)
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                         help="any other EpisodeConfig field, e.g. --set nerf_steps=100")
+    parser.add_argument("--threads", type=int, default=0, help="torch threads (0: the cores)")
     args = parser.parse_args()
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
     config = EpisodeConfig(
         map=args.map, policy=args.policy, planning_steps=args.planning_steps, seed=args.seed,
         **parse_sets(args.set),

@@ -53,11 +53,15 @@ def capture(world, poses: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, np.n
     return [(*world.render(p), p) for p in poses]
 
 
-def throughput(city, images, device: str, steps: int, rounds: int, seed: int) -> None:
-    print(f"\n== training throughput ({len(images)} images, best of {rounds} rounds of "
+def throughput(city, images, device: str, steps: int, rounds: int, seed: int,
+               rays: int) -> None:
+    print(f"\n== training throughput ({len(images)} images, {rays} rays per member and step, "
+          f"best of {rounds} rounds of "
           f"{steps} steps (baseline {max(2, steps // 4)}), rounds interleaved across variants; "
           f"device {device}, torch threads {torch.get_num_threads()}) ==")
     base = get_profile("cpu-fast")
+    base = dataclasses.replace(base, trainer=dataclasses.replace(base.trainer,
+                                                                 rays_per_batch=rays))
     variants = {
         "naive hash (baseline)": dataclasses.replace(
             base, encoding=dataclasses.replace(base.encoding, kind="hash-naive"),
@@ -147,6 +151,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: the cores)")
     ap.add_argument("--throughput-steps", type=int, default=12)
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--throughput-rays", type=int, default=4096,
+                    help="rays per member and step for the throughput part")
     ap.add_argument("--phase-seconds", type=float, default=30.0)
     ap.add_argument("--phase-steps", type=int, default=0, help="steps per phase (0: time)")
     ap.add_argument("--chunk-steps", type=int, default=25)
@@ -168,7 +174,8 @@ def main(argv: list[str] | None = None) -> None:
         t0 = time.perf_counter()
         images = capture(world, survey(city, np.random.default_rng(args.seed)))
         print(f"captured {len(images)} survey images in {time.perf_counter() - t0:.1f} s")
-        throughput(city, images, args.device, args.throughput_steps, args.rounds, args.seed)
+        throughput(city, images, args.device, args.throughput_steps, args.rounds, args.seed,
+                   args.throughput_rays)
     if args.part in ("all", "quality"):
         quality(city, world, rng, args)
 

@@ -61,7 +61,7 @@ class EpisodeConfig:
     pretrain_steps: int = 0
     pretrain_nerf_steps: int = 0  # training steps per phase of that flight; 0 = profile's
     device: str = "auto"  # auto, cpu or cuda
-    scoring_px: int = 16  # resolution of the ensemble renders that score candidate views
+    scoring_px: int = 8  # of the ensemble renders that score candidates (bench_scene_scoring)
     nerf_render_px: int = 80  # resolution of the NeRF view recorded at each planning step
     # recording
     record_images: bool = True

@@ -467,8 +467,12 @@ class NerfEnsemble:
         if state["map_name"] != map_name:
             raise UserError(f"{path} is a NeRF of map {state['map_name']!r}, not {map_name!r};"
                             f" train one for {map_name!r} or load it with its own map")
-        nerf = cls(state["box"], NerfConfig.from_dict(state["config"]), device=device,
-                   seed=state["seed"], map_name=map_name)
+        try:
+            config = NerfConfig.from_dict(state["config"])
+        except TypeError as exc:  # a field this code does not know (or lacks)
+            raise UserError(f"{path} was written with another NeRF config ({exc}); retrain "
+                            "the NeRF with this version") from exc
+        nerf = cls(state["box"], config, device=device, seed=state["seed"], map_name=map_name)
         nerf.fields.load_state_dict(state["fields"])
         nerf.occupancy.load_state_dict(state["occupancy"])
         nerf.trainer.optimizer.load_state_dict(state["optimizer"])
