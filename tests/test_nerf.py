@@ -237,3 +237,49 @@ def test_cli_nerf_fit_refuses_cuda_without_gpu():
 
     result = CliRunner().invoke(app, ["nerf-fit", "--device", "cuda", "--images", "1"])
     assert isinstance(result.exception, UserError) and "no GPU" in str(result.exception)
+
+
+def test_plane_encoding_matches_plain_bilinear_interpolation():
+    """The fused gather (embedding_bag forward, plane-major scatter-add backward) gives the
+    values and table gradients of plain bilinear / linear interpolation via autograd."""
+    from activescout.nerf.config import EncodingConfig
+    from activescout.nerf.encoding import PlaneEncoding
+
+    lo, hi = np.array([-50.0, -30.0, -2.0]), np.array([50.0, 30.0, 40.0])
+    cfg = EncodingConfig(plane_levels=2, plane_coarsest_m=8.0, plane_finest_m=2.0,
+                         side_plane_m=4.0, z_levels=2, z_coarsest_m=8.0, z_finest_m=1.0,
+                         features=3, init_scale=1.0)
+    enc = PlaneEncoding(lo, hi, cfg, torch.Generator().manual_seed(0))
+    pts = torch.rand(500, 3, generator=torch.Generator().manual_seed(1), dtype=torch.float32)
+    pts = torch.as_tensor(lo, dtype=torch.float32) + pts * torch.as_tensor(hi - lo,
+                                                                           dtype=torch.float32)
+    out = enc(pts)
+    weights = torch.randn(out.shape, generator=torch.Generator().manual_seed(2))
+    (out * weights).sum().backward()
+
+    plane = enc.plane_table.detach().clone().requires_grad_(True)
+    line = enc.line_table.detach().clone().requires_grad_(True)
+    p = enc.local(pts)
+    feats = []
+    for g in range(enc.n_planes):
+        a, b = int(enc.axes_a[g]), int(enc.axes_b[g])
+        na, nb = int(enc.n_a[g]), int(enc.n_b[g])
+        ca, cb = p[:, a] * enc.scale_a[g], p[:, b] * enc.scale_b[g]
+        ia, ib = ca.floor().clamp(0, na - 2), cb.floor().clamp(0, nb - 2)
+        fa, fb = (ca - ia)[:, None], (cb - ib)[:, None]
+        grid = plane[int(enc.offsets[g]):int(enc.offsets[g]) + na * nb].view(nb, na, -1)
+        ia, ib = ia.long(), ib.long()
+        feats.append((1 - fa) * (1 - fb) * grid[ib, ia] + fa * (1 - fb) * grid[ib, ia + 1]
+                     + (1 - fa) * fb * grid[ib + 1, ia] + fa * fb * grid[ib + 1, ia + 1])
+    for level in range(enc.n_lines):
+        nz, off = int(enc.n_z[level]), int(enc.z_off[level])
+        cz = p[:, 2] * enc.scale_z[level]
+        iz = cz.floor().clamp(0, nz - 2)
+        fz = (cz - iz)[:, None]
+        iz = iz.long() + off
+        feats.append((1 - fz) * line[iz] + fz * line[iz + 1])
+    ref = torch.cat(feats, dim=1)
+    (ref * weights).sum().backward()
+    assert torch.allclose(out, ref, atol=1e-5)
+    assert torch.allclose(enc.plane_table.grad, plane.grad, atol=1e-4)
+    assert torch.allclose(enc.line_table.grad, line.grad, atol=1e-4)

@@ -90,9 +90,12 @@ class SamplerConfig:
 
 @dataclass(frozen=True)
 class TrainerConfig:
-    rays_per_batch: int = 4096  # per member and step
-    lr: float = 1e-2
-    lr_mlp: float = 3e-3
+    # cpu-fast defaults, picked by bench/bench_nerf.py for PSNR within 30 s of CPU: small
+    # batches (more Adam steps per second) and a high table learning rate (a fresh table
+    # entry reaches its value in tens of steps, not hundreds); nerf/README.md has figures
+    rays_per_batch: int = 1024  # per member and step
+    lr: float = 1e-1  # feature tables
+    lr_mlp: float = 1e-2  # 3e-2 with lr 1e-1 diverges on philly_cc
     betas: tuple[float, float] = (0.9, 0.99)
     eps: float = 1e-15
     recent_images: int = 10  # the "recent" half of a batch comes from the newest images
@@ -147,7 +150,8 @@ def _profiles() -> dict[str, NerfConfig]:
         encoding=EncodingConfig(kind="hash"),
         sampler=SamplerConfig(surface_samples=8, free_samples=16, fine_step_m=0.5,
                               fine_keep=48),
-        trainer=TrainerConfig(rays_per_batch=4096),
+        # Instant-NGP's / nerfstudio's optimiser settings
+        trainer=TrainerConfig(rays_per_batch=4096, lr=1e-2, lr_mlp=3e-3),
     )
     tiny = NerfConfig(
         name="tiny",
@@ -159,7 +163,7 @@ def _profiles() -> dict[str, NerfConfig]:
         sampler=SamplerConfig(occ_cell_m=2.0, coarse_step_m=4.0, fine_step_m=0.5,
                               fine_keep=24, surface_margin_m=1.0, occ_update_every=10,
                               occ_update_cells=32768),
-        trainer=TrainerConfig(rays_per_batch=1024, recent_images=4),
+        trainer=TrainerConfig(rays_per_batch=1024, recent_images=4, lr=1e-2, lr_mlp=3e-3),
     )
     return {p.name: p for p in (cpu_fast, paper, tiny)}
 
