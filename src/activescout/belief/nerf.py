@@ -162,23 +162,32 @@ class NerfBelief(SceneBelief):
         if wanted is None:
             wanted = np.ones((len(origins_m), len(targets_m)), dtype=bool)
         pair_o, pair_t = np.nonzero(wanted)
-        origins = torch.as_tensor(origins_m, dtype=torch.float32, device=grid.device)
-        targets = torch.as_tensor(targets_m, dtype=torch.float32, device=grid.device)
+        # both ends inside the (convex) box keep every sample inside it: march in voxel
+        # units, so a sample's voxel is a floor and one multiply-add per axis
+        lo_m, hi_m = grid.lo.cpu().numpy(), grid.hi.cpu().numpy()
+        cell_m = grid.cell.cpu().numpy()
+        inside = lambda p: (np.clip(p, lo_m, hi_m - 1e-3) - lo_m) / cell_m  # noqa: E731
+        origins = torch.as_tensor(inside(origins_m), dtype=torch.float32, device=grid.device)
+        targets = torch.as_tensor(inside(targets_m), dtype=torch.float32, device=grid.device)
         pair_o = torch.as_tensor(pair_o, device=grid.device)
         pair_t = torch.as_tensor(pair_t, device=grid.device)
-        delta = targets[pair_t] - origins[pair_o]
-        length = delta.norm(dim=-1)
+        delta = targets[pair_t] - origins[pair_o]  # voxels
+        length_m = (delta * grid.cell).norm(dim=-1)
+        strides = torch.tensor([1, grid.dims[0], grid.dims[0] * grid.dims[1]],
+                               dtype=torch.float32, device=grid.device)
+        solid = self._solid_grid()
         clear = torch.ones(len(pair_o), dtype=torch.bool, device=grid.device)
         if len(pair_o):
-            n = int(torch.ceil(length.max() / step_m)) + 1
+            n = int(torch.ceil(length_m.max() / step_m)) + 1
             t = (torch.arange(n, device=grid.device, dtype=torch.float32) + 0.5) * step_m
             chunk = max(1, SEGMENT_CHUNK // n)
             for lo in range(0, len(pair_o), chunk):  # memory bound, not a loop over lines
                 sl = slice(lo, lo + chunk)
-                keep = t[None, :] < (length[sl, None] - 2 * step_m)
-                frac = t[None, :] / length[sl, None].clamp(min=1e-6)
-                points = origins[pair_o[sl], None] + frac[..., None] * delta[sl, None, :]
-                clear[sl] = ~(self._solid_at(points) & keep).any(dim=1)
+                keep = t[None, :] < (length_m[sl, None] - 2 * step_m)
+                frac = (t[None, :] / length_m[sl, None].clamp(min=1e-6)).clamp_(max=1.0)
+                voxel = (origins[pair_o[sl], None] + frac[..., None] * delta[sl, None, :]).floor_()
+                flat = (voxel @ strides).long()
+                clear[sl] = ~(solid[flat] & keep).any(dim=1)
         out = np.zeros(wanted.shape, dtype=bool)
         out[wanted] = clear.cpu().numpy()
         return out
