@@ -24,7 +24,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from activescout.belief.base import SceneBelief
 from activescout.belief.information import scene_information_terms
@@ -194,10 +193,7 @@ class NerfBelief(SceneBelief):
 
     def _solid_grid(self) -> torch.Tensor:
         if self._solid is None:
-            grid = self.nerf.occupancy
-            volume = grid.surface.view(1, 1, *grid.dims[::-1].tolist()).float()  # (z, y, x)
-            dilated = F.max_pool3d(volume, kernel_size=3, stride=1, padding=1)
-            self._solid = dilated.reshape(-1) > 0
+            self._solid = self.nerf.occupancy.dilated(self.nerf.occupancy.surface)
         return self._solid
 
     def _solid_at(self, points_m: torch.Tensor) -> torch.Tensor:

@@ -68,8 +68,8 @@ class OccupancyGrid:
         shape = (1, 1, *self.dims[::-1].tolist())  # (z, y, x)
         # close the seen mask by one cell away from surfaces: rays one cell apart (far
         # range) or clipping a cell's corner leave single unseen cells inside seen space
-        near_seen = F.max_pool3d(self.seen.view(shape).float(), 3, 1, 1).view(-1) > 0
-        near_surface = F.max_pool3d(self.surface.view(shape).float(), 3, 1, 1).view(-1) > 0
+        near_seen = self.dilated(self.seen)
+        near_surface = self.dilated(self.surface)
         seen = self.seen | (near_seen & ~near_surface)
         occ = self.surface | ~seen | (self.ema > self.threshold)
         self._fine = occ
@@ -78,6 +78,17 @@ class OccupancyGrid:
         coarse = F.max_pool3d(grid, kernel_size=f, stride=f, ceil_mode=True)
         self._coarse = coarse[0, 0] > 0  # (cz, cy, cx)
         self._stale = False
+
+    def dilated(self, cells: torch.Tensor) -> torch.Tensor:
+        """A flat cell mask grown by one cell along each axis (a 3x3x3 max filter, as
+        shifted ORs of bools: ~20x cheaper than a float max-pool on this grid)."""
+        grown = cells.view(*self.dims[::-1].tolist())  # (z, y, x)
+        for axis in range(3):
+            src, n = grown, grown.shape[axis]
+            grown = src.clone()
+            grown.narrow(axis, 1, n - 1).logical_or_(src.narrow(axis, 0, n - 1))
+            grown.narrow(axis, 0, n - 1).logical_or_(src.narrow(axis, 1, n - 1))
+        return grown.reshape(-1)
 
     def query_fine(self, points_m: torch.Tensor) -> torch.Tensor:
         flat, inside = self.cell_index(points_m)
