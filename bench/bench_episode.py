@@ -50,7 +50,7 @@ def main() -> None:
     phases = {c[5:-2]: metrics[c].sum() for c in metrics.columns if c.startswith("time_")}
     if "belief_train_s" in metrics:  # the NeRF's update: training, then its PSNR
         phases["  of which train"] = metrics["belief_train_s"].sum()
-        phases["  of which psnr"] = metrics["belief_psnr_s"].sum()
+        phases["  of which psnr"] = metrics["belief_eval_s"].sum()
     print(
         f"{args.policy} on {args.map}: {summary['steps']} control steps in {wall_s:.1f} s "
         f"({wall_s / summary['steps'] * 1e3:.0f} ms/step); TE mean {summary['te_mean_m']:.1f} m"

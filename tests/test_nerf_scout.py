@@ -108,6 +108,15 @@ def test_tiny_nerf_episode_records_the_nerf(tmp_path, small_city, nerf_config):
     assert (tmp_path / "run" / "nerf.pt").exists()
     config = json.loads((tmp_path / "run" / "config.json").read_text())["config"]
     assert config["nerf_steps"] == 30
+    # the report draws the paper's Figure 7 for NeRF runs
+    from PIL import Image
+
+    from activescout.report.build import write_report
+
+    report = write_report([tmp_path / "run"], tmp_path / "report", city_loader=lambda _: small_city)
+    for png in ("psnr.png", "runs/run/psnr.png"):
+        assert (tmp_path / "report" / png) in report.files
+        assert Image.open(tmp_path / "report" / png).size[0] > 300
 
 
 def test_cuda_without_gpu_fails_cleanly(tmp_path, small_city, nerf_config):
@@ -191,3 +200,16 @@ def test_strided_seen_marking_covers_what_every_pixel_marks():
     covered = (free[4] & free[1]).sum() / free[1].sum()
     assert covered > 0.9, float(covered)
     assert torch.equal(surface[4], surface[1])  # every surface point is marked
+
+
+def test_run_folder_checkpoint_is_compact_and_renders_the_same(trained_belief, tmp_path):
+    _, _, belief = trained_belief
+    nerf = belief.nerf
+    full = nerf.save(tmp_path / "full.pt")
+    compact = nerf.save(tmp_path / "compact.pt", optimizer=False)
+    assert compact.stat().st_size < 0.6 * full.stat().st_size
+    back = NerfEnsemble.load(compact, map_name="boxes")
+    pose = np.array([-75.0, 0.0, 60.0, 0.0, -35.0])
+    a, b = nerf.render(pose), back.render(pose)
+    np.testing.assert_allclose(a["rgb"], b["rgb"], atol=1e-6)
+    assert torch.equal(nerf.occupancy.fine, back.occupancy.fine)

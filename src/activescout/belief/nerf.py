@@ -48,7 +48,7 @@ PSNR_PIXELS = 1024
 
 class NerfBelief(SceneBelief):
     name = "nerf"
-    metric_names = ("loss", "psnr_db", "train_s", "psnr_s", "images")
+    metric_names = ("loss", "psnr_db", "train_s", "eval_s", "images")
 
     def __init__(
         self,
@@ -94,7 +94,7 @@ class NerfBelief(SceneBelief):
             "loss": float(stats.get("loss", np.nan)),
             "psnr_db": psnr_db,
             "train_s": train_s,
-            "psnr_s": time.perf_counter() - t0 - train_s,
+            "eval_s": time.perf_counter() - t0 - train_s,  # of the PSNR
             "images": float(self.nerf.n_images),
         }
 
@@ -115,7 +115,7 @@ class NerfBelief(SceneBelief):
         return {"rgb": rgb, "depth_m": view["depth_mean"].astype(np.float32), "occupied_m": centres}
 
     def save(self, folder) -> None:
-        self.nerf.save(Path(folder) / CHECKPOINT)
+        self.nerf.save(Path(folder) / CHECKPOINT, optimizer=False)
 
     # -- scene information --------------------------------------------------------------
     def scene_information(self, poses: np.ndarray) -> dict[str, np.ndarray]:

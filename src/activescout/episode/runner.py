@@ -104,7 +104,7 @@ def _pretrain(pre: EpisodeConfig, city: CityMap, belief, run_dir: Path,
     finally:
         recorder.close()
         belief.steps_per_phase = steps_per_phase
-    belief.nerf.save(run_dir / f"{PRETRAIN_PREFIX}nerf.pt")
+    belief.nerf.save(run_dir / f"{PRETRAIN_PREFIX}nerf.pt", optimizer=False)
 
 
 def _load_map(name: str) -> CityMap:

@@ -422,7 +422,7 @@ class NerfEnsemble:
         return pairs
 
     # --- checkpoints -------------------------------------------------------------------
-    def save(self, path: str | Path, images: bool = False) -> Path:
+    def save(self, path: str | Path, images: bool = False, optimizer: bool = True) -> Path:
         """Write a checkpoint (model, occupancy, optimiser, bootstrap state; the image
         buffer too with ``images=True``) atomically."""
         path = Path(path)
@@ -436,7 +436,9 @@ class NerfEnsemble:
             "seed": self.seed,
             "fields": self.fields.state_dict(),
             "occupancy": self.occupancy.state_dict(),
-            "optimizer": self.trainer.optimizer.state_dict(),
+            # Adam's moments double the file; without them a loaded model trains on
+            # from fresh moments (what a run folder's final model needs)
+            "optimizer": self.trainer.optimizer.state_dict() if optimizer else None,
             "trainer": {"step_count": self.trainer.step_count, "rgb_ema": self.trainer.rgb_ema,
                         "depth_ema": self.trainer.depth_ema},
             "buffer": None if self.buffer is None else self.buffer.state_dict(images),
@@ -475,7 +477,8 @@ class NerfEnsemble:
         nerf = cls(state["box"], config, device=device, seed=state["seed"], map_name=map_name)
         nerf.fields.load_state_dict(state["fields"])
         nerf.occupancy.load_state_dict(state["occupancy"])
-        nerf.trainer.optimizer.load_state_dict(state["optimizer"])
+        if state["optimizer"] is not None:
+            nerf.trainer.optimizer.load_state_dict(state["optimizer"])
         nerf.trainer.step_count = state["trainer"]["step_count"]
         nerf.trainer.rgb_ema = state["trainer"]["rgb_ema"]
         nerf.trainer.depth_ema = state["trainer"]["depth_ema"]

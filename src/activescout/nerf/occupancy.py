@@ -135,10 +135,29 @@ class OccupancyGrid:
         self._stale = True
 
     def state_dict(self) -> dict:
-        return {"ema": self.ema.cpu(), "seen": self.seen.cpu(), "surface": self.surface.cpu()}
+        # a city grid has millions of cells: the masks as bits, the density estimate
+        # (compared with a threshold, decayed by 0.9) in half precision: 12x smaller
+        # precision, with the bit that says which side of the threshold each cell was
+        def bits(mask: torch.Tensor) -> np.ndarray:
+            return np.packbits(mask.cpu().numpy())
+
+        return {
+            "ema": self.ema.half().cpu(),
+            "dense": bits(self.ema > self.threshold),
+            "seen": bits(self.seen),
+            "surface": bits(self.surface),
+        }
 
     def load_state_dict(self, state: dict) -> None:
-        self.ema = state["ema"].to(self.device)
-        self.seen = state["seen"].to(self.device)
-        self.surface = state["surface"].to(self.device)
+        def mask(bits: np.ndarray) -> torch.Tensor:
+            unpacked = np.unpackbits(bits, count=len(self.ema)).astype(bool)
+            return torch.as_tensor(unpacked, device=self.device)
+
+        ema, dense = state["ema"].float().to(self.device), mask(state["dense"])
+        # the rounded estimate stays on the side of the threshold it was on
+        above = torch.nextafter(torch.tensor(self.threshold), torch.tensor(1.0)).item()
+        ema = torch.where(dense, ema.clamp(min=above), ema.clamp(max=self.threshold))
+        self.ema = ema
+        self.seen = mask(state["seen"])
+        self.surface = mask(state["surface"])
         self._stale = True

@@ -5,6 +5,7 @@ Layout of the output folder::
     table.md  table.csv  table.tex      Table II (with the paper's numbers: --compare-paper)
     runs.csv                            one row per run (status, steps, TE)
     comparison.png/.pdf                 policies over steps, mean and band over seeds
+    psnr.png/.pdf                       NeRF PSNR per planning step (Figure 7), NeRF runs only
     runs/NAME/tracking_error.png/.pdf   Figure 5 style
     runs/NAME/trajectory.png/.pdf       footprints, scout and target paths, estimates
     runs/NAME/psnr.png/.pdf             NeRF runs only
@@ -68,6 +69,9 @@ def write_report(
     files[2].write_text(to_latex(table))
     per_run.to_csv(files[3], index=False, float_format="%.6g")
     files += plots.save(plots.comparison_figure(runs), out / "comparison")
+    psnr = plots.psnr_comparison_figure(runs)
+    if psnr is not None:
+        files += plots.save(psnr, out / "psnr")
     if plots_per_run:
         cities = _CityCache(city_loader or _load_built_city, warnings)
         for run in runs:  # load each map once, before any worker starts

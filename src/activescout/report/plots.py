@@ -14,6 +14,7 @@ import matplotlib
 matplotlib.use("Agg")  # files only: never needs a display
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
 from matplotlib.collections import LineCollection, PolyCollection  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 
@@ -237,6 +238,40 @@ def comparison_figure(runs: list[Run]):
         ax.set_ylim(bottom=0)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="upper right")
+    fig.tight_layout()
+    return fig
+
+
+def psnr_comparison_figure(runs: list[Run]):
+    """The paper's Figure 7 over runs: PSNR of the NeRF on its 20 most recent images
+    after each planning step, mean and ±1 std band over seeds, one panel per map, one
+    curve per method. None when no run has a NeRF."""
+    nerf_runs = [r for r in runs if "belief_psnr_db" in r.psnr_columns()]
+    if not nerf_runs:
+        return None
+    maps = sorted({r.map for r in nerf_runs})
+    fig, axes = plt.subplots(len(maps), 1, figsize=(7.0, 3.2 * len(maps)), squeeze=False)
+    cmap = plt.get_cmap("tab10")
+    methods = sorted({r.method for r in nerf_runs})
+    for ax, map_name in zip(axes[:, 0], maps, strict=True):
+        for method in methods:
+            members = [r for r in nerf_runs if r.map == map_name and r.method == method]
+            if not members:
+                continue
+            table = pd.concat(
+                [r.metrics.dropna(subset=["belief_psnr_db"]).set_index("planning_step")[
+                    "belief_psnr_db"] for r in members], axis=1)
+            mean, std = table.mean(axis=1), table.std(axis=1, ddof=0)
+            c = cmap(methods.index(method) % 10)
+            ax.plot(table.index, mean, color=c, lw=1.6, marker="o", ms=2.5,
+                    label=f"{method} ({len(members)} run{'s' if len(members) != 1 else ''})")
+            ax.fill_between(table.index, mean - std, mean + std, color=c, alpha=0.2, lw=0)
+        ax.set_title(f"{map_name}: NeRF PSNR on the 20 most recent images "
+                     "(mean ± std over seeds)", fontsize=9)
+        ax.set_xlabel("planning step (-1: after the survey)")
+        ax.set_ylabel("PSNR (dB)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="lower right")
     fig.tight_layout()
     return fig
 
