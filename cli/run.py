@@ -17,7 +17,7 @@ def run(
         None, "--map", help="Map name (see `activescout maps`). [default: philly_cc]"
     ),
     policy: str = typer.Option(
-        None, help="Scout policy: gt-mi, gt-map, nerf-mi, nerf-map. [default: gt-mi]"
+        None, help="Scout policy: nerf-mi, nerf-map, gt-mi, gt-map. [default: nerf-mi]"
     ),
     target_policy: str = typer.Option(
         None, help="stationary, random-walk, goal or active. [default: active]"

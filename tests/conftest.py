@@ -24,6 +24,7 @@ def tiny_config():
     """An episode of 30 control steps at 64 px: seconds, with every part exercised."""
     return EpisodeConfig(
         map="boxes",
+        policy="gt-mi",
         planning_steps=3,
         control_steps=8,
         survey_images=6,

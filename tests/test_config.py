@@ -10,6 +10,7 @@ def test_defaults_follow_the_paper():
     assert c.total_steps == 1230
     assert (c.candidates, c.particles, c.lambda_, c.detect_prob) == (10, 10, 10.0, 0.95)
     assert (c.width_px, c.height_px, c.hfov_deg) == (320, 320, 90.0)
+    assert c.policy == "nerf-mi"  # the paper's headline policy
 
 
 @pytest.mark.parametrize(

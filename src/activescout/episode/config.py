@@ -23,7 +23,7 @@ SCOUT_POLICIES = ("gt-mi", "gt-map", "nerf-mi", "nerf-map")
 @dataclass(frozen=True)
 class EpisodeConfig:
     map: str = "philly_cc"
-    policy: str = "gt-mi"
+    policy: str = "nerf-mi"
     target_policy: str = "active"
     targets: int = 4
     seed: int = 88

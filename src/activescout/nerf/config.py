@@ -112,7 +112,10 @@ class TrainerConfig:
 class NerfConfig:
     name: str = "cpu-fast"
     members: int = 2
-    steps_per_phase: int = 600
+    # training steps after the survey and each planning step: 200 (of 1024 rays) keep a
+    # full 40-step episode on philly_cc under the 30 minutes of this 2-core machine
+    # (bench/bench_episode.py --policy nerf-mi); the paper trains 4000 (profile paper)
+    steps_per_phase: int = 200
     image_px: int = 320  # size of the images a survey captures for this profile
     hfov_deg: float = 90.0
     encoding: EncodingConfig = _field(default_factory=EncodingConfig)
