@@ -1,6 +1,8 @@
 """Time one full episode and break it down by phase.
 
     python bench/bench_episode.py [--policy gt-mi] [--map philly_cc] [--planning-steps 40]
+    python bench/bench_episode.py --policy nerf-mi --threads 1
+    python bench/bench_episode.py --run-dir runs/RUN     # a run recorded before
 
 Runs the paper's protocol (4 active targets, seed 88) into a temporary folder and
 prints wall time, the per-phase totals from the metrics table (render, filter,
@@ -11,6 +13,7 @@ the issue (5 minutes for gt-mi on this 2-core machine; 30 minutes for nerf-mi).
 from __future__ import annotations
 
 import argparse
+import json
 import tempfile
 import time
 from pathlib import Path
@@ -33,7 +36,14 @@ def main() -> None:
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                         help="any other EpisodeConfig field, e.g. --set nerf_steps=100")
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0: the cores)")
+    parser.add_argument("--run-dir", type=Path, default=None,
+                        help="break down a recorded run instead of running one")
     args = parser.parse_args()
+    if args.run_dir:
+        summary = json.loads((args.run_dir / "summary.json").read_text())
+        config = json.loads((args.run_dir / "config.json").read_text())["config"]
+        breakdown(summary, config, pd.read_csv(args.run_dir / "metrics.csv"), summary["wall_s"])
+        return
     if args.threads:
         import torch
 
@@ -47,19 +57,25 @@ def main() -> None:
         summary = run_episode(config, Path(tmp) / "run")
         wall_s = time.perf_counter() - t0
         metrics = pd.read_csv(Path(tmp) / "run" / "metrics.csv")
+    breakdown(summary, config.to_dict(), metrics, wall_s)
+
+
+def breakdown(summary: dict, config: dict, metrics: pd.DataFrame, wall_s: float) -> None:
     phases = {c[5:-2]: metrics[c].sum() for c in metrics.columns if c.startswith("time_")}
-    if "belief_train_s" in metrics:  # the NeRF's update: training, then its PSNR
-        phases["  of which train"] = metrics["belief_train_s"].sum()
-        phases["  of which psnr"] = metrics["belief_eval_s"].sum()
     print(
-        f"{args.policy} on {args.map}: {summary['steps']} control steps in {wall_s:.1f} s "
-        f"({wall_s / summary['steps'] * 1e3:.0f} ms/step); TE mean {summary['te_mean_m']:.1f} m"
+        f"{config['policy']} on {config['map']}: {summary['steps']} control steps in "
+        f"{wall_s:.1f} s ({wall_s / summary['steps'] * 1e3:.0f} ms/step); "
+        f"TE mean {summary['te_mean_m']:.1f} m"
     )
     for phase, seconds in sorted(phases.items(), key=lambda kv: -kv[1]):
         print(f"  {phase:<14} {seconds:8.1f} s  {100 * seconds / wall_s:5.1f} %")
-    other = wall_s - sum(v for k, v in phases.items() if not k.startswith(" "))
+        if phase == "belief_update" and "belief_train_s" in metrics:  # the NeRF's update
+            for part, column in (("training", "belief_train_s"), ("PSNR", "belief_eval_s")):
+                part_s = metrics[column].sum()
+                print(f"    {part:<12} {part_s:8.1f} s  {100 * part_s / wall_s:5.1f} %")
+    other = wall_s - sum(phases.values())
     print(f"  {'other':<14} {other:8.1f} s  {100 * other / wall_s:5.1f} %")
-    budget = BUDGET_S[args.policy] * args.planning_steps / 40
+    budget = BUDGET_S[config["policy"]] * config["planning_steps"] / 40
     print(f"wall / budget = {wall_s / budget:.2f} (budget {budget:.0f} s)")
 
 
