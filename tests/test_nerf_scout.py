@@ -213,3 +213,21 @@ def test_run_folder_checkpoint_is_compact_and_renders_the_same(trained_belief, t
     a, b = nerf.render(pose), back.render(pose)
     np.testing.assert_allclose(a["rgb"], b["rgb"], atol=1e-6)
     assert torch.equal(nerf.occupancy.fine, back.occupancy.fine)
+
+
+def test_nan_in_training_stops_the_run_with_its_recording_intact(tmp_path, small_city,
+                                                                 nerf_config, monkeypatch):
+    from activescout.nerf import NonFiniteLossError
+    from activescout.nerf.trainer import Trainer
+
+    def diverge(self, buffer, steps):
+        raise NonFiniteLossError("training step 1 gave a non-finite loss")
+
+    monkeypatch.setattr(Trainer, "train", diverge)
+    with pytest.raises(UserError, match="diverged"):
+        run_episode(nerf_config, tmp_path / "run", city=small_city)
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["status"] == "failed" and "diverged" in summary["error"]
+    assert summary["steps"] == nerf_config.survey_images  # the survey, then the first update
+    messages, complete = read_log(tmp_path / "run" / "episode.mcap")
+    assert complete and messages
