@@ -231,3 +231,10 @@ def test_nan_in_training_stops_the_run_with_its_recording_intact(tmp_path, small
     assert summary["steps"] == nerf_config.survey_images  # the survey, then the first update
     messages, complete = read_log(tmp_path / "run" / "episode.mcap")
     assert complete and messages
+
+
+def test_recorded_occupancy_is_what_visibility_treats_as_solid(trained_belief):
+    _, _, belief = trained_belief
+    occupied = belief.snapshot(np.array([-75.0, 0.0, 60.0, 0.0, -35.0]))["occupied_m"]
+    assert len(occupied) > 0
+    assert not belief.is_free(occupied).any()

@@ -99,12 +99,12 @@ class NerfBelief(SceneBelief):
         }
 
     def snapshot(self, pose: np.ndarray) -> dict[str, np.ndarray]:
-        """The ensemble-mean render at ``pose`` and a sample of the occupied, seen voxels
-        (what the visibility test treats as solid)."""
+        """The ensemble-mean render at ``pose`` and (a sample of) the voxels the visibility
+        and free-space tests treat as solid."""
         view = self.nerf.render(pose, self.snapshot_intrinsics)
         rgb = (np.clip(view["rgb_mean"], 0, 1) * 255).astype(np.uint8)
         grid = self.nerf.occupancy
-        solid = torch.nonzero(grid.fine & grid.seen).squeeze(1)
+        solid = torch.nonzero(self._solid_grid()).squeeze(1)
         if len(solid) > MAX_OCCUPIED_POINTS:
             solid = solid[:: len(solid) // MAX_OCCUPIED_POINTS + 1]
         dims = torch.as_tensor(grid.dims, device=grid.device)
