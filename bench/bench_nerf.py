@@ -5,6 +5,7 @@
     python bench/bench_nerf.py --part throughput --throughput-steps 20
     python bench/bench_nerf.py --part quality --phase-seconds 30 --profile cpu-fast
     python bench/bench_nerf.py --device cuda --profile paper --phase-steps 4000
+    python bench/bench_nerf.py --part occupancy --threads 1   # seen-space marking
 
 Throughput: the same survey images, sampler, renderer, loss and MLP (2 x 128) for each
 encoding; the baseline is a pure-torch hash grid (a Python loop over 16 levels and 8
@@ -98,6 +99,30 @@ def throughput(city, images, device: str, steps: int, rounds: int, seed: int,
               f"samples/s, {stats['rays_per_s'] / ref['rays_per_s']:6.1f}x rays/s")
 
 
+def occupancy(city, images, device: str) -> None:
+    """Seen-space marking: the lattice of ~80 x 80 rays per image (cpu-fast) against
+    marching every pixel's ray (the baseline), on the same survey images."""
+    print(f"\n== seen-space marking ({len(images)} survey images, device {device}) ==")
+    free = {}
+    seconds = {}
+    for name, rays_px in (("every pixel (baseline)", 100_000), ("80 x 80 lattice", 80)):
+        base = get_profile("cpu-fast")
+        cfg = dataclasses.replace(base, sampler=dataclasses.replace(base.sampler,
+                                                                    occ_mark_rays_px=rays_px))
+        nerf = NerfEnsemble(city_scene_box(city), cfg, device=device, map_name=city.name)
+        t0 = time.perf_counter()
+        for rgb, depth, pose in images:
+            nerf.observe(rgb, depth, pose)
+        seconds[name] = (time.perf_counter() - t0) / len(images)
+        free[name] = ~nerf.occupancy.fine  # seen and empty, after the one-cell closure
+    ref, ours = free["every pixel (baseline)"], free["80 x 80 lattice"]
+    for name, s in seconds.items():
+        print(f"{name:24s} {s:6.3f} s per image")
+    print(f"ratio {seconds['every pixel (baseline)'] / seconds['80 x 80 lattice']:.1f}x; the "
+          f"lattice finds {float((ours & ref).sum() / ref.sum()):.1%} of the baseline's free "
+          f"space (and {int((ours & ~ref).sum())} cells it does not)")
+
+
 def quality(city, world, rng, args) -> None:
     cfg = get_profile(args.profile)
     print(f"\n== quality: {city.name} survey, profile {cfg.name}, device {args.device}, "
@@ -144,7 +169,8 @@ def quality(city, world, rng, args) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--part", choices=["all", "throughput", "quality"], default="all")
+    ap.add_argument("--part", choices=["all", "throughput", "quality", "occupancy"],
+                    default="all")
     ap.add_argument("--map", default="philly_cc")
     ap.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     ap.add_argument("--profile", default="cpu-fast")
@@ -176,6 +202,9 @@ def main(argv: list[str] | None = None) -> None:
         print(f"captured {len(images)} survey images in {time.perf_counter() - t0:.1f} s")
         throughput(city, images, args.device, args.throughput_steps, args.rounds, args.seed,
                    args.throughput_rays)
+    if args.part in ("all", "occupancy"):
+        occupancy(city, capture(world, survey(city, np.random.default_rng(args.seed))),
+                  args.device)
     if args.part in ("all", "quality"):
         quality(city, world, rng, args)
 
