@@ -92,7 +92,7 @@ def _recorder(run_dir: Path, prefix: str, config: EpisodeConfig, city: CityMap, 
 def _pretrain(pre: EpisodeConfig, city: CityMap, belief, run_dir: Path,
               progress: ProgressFn | None, grand_total: int) -> None:
     """The offline variant: fly ``pre`` (MI over the same NeRF belief, its own seed) and
-    keep what the NeRF learned. Recorded beside the run as ``pretrain.*`` files (a
+    keep what the NeRF learned. Recorded beside the run as ``pretrain_*`` files (a
     recording of its own, not a run: reports do not count it); its NeRF is saved as
     ``pretrain_nerf.pt``."""
     steps_per_phase = belief.steps_per_phase
