@@ -112,10 +112,11 @@ class TrainerConfig:
 class NerfConfig:
     name: str = "cpu-fast"
     members: int = 2
-    # training steps after the survey and each planning step: 200 (of 1024 rays) keep a
-    # full 40-step episode on philly_cc under the 30 minutes of this 2-core machine
-    # (bench/bench_episode.py --policy nerf-mi); the paper trains 4000 (profile paper)
-    steps_per_phase: int = 200
+    # training steps after the survey and each planning step. 100 (of 1024 rays) keep a
+    # full 40-step episode on philly_cc within the 30 minutes budgeted on this 2-core
+    # machine (bench/bench_episode.py --policy nerf-mi; 200 took ~45 min a run with two
+    # runs side by side on one core each); the paper trains 4000 (profile paper)
+    steps_per_phase: int = 100
     image_px: int = 320  # size of the images a survey captures for this profile
     hfov_deg: float = 90.0
     encoding: EncodingConfig = _field(default_factory=EncodingConfig)
