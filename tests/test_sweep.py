@@ -329,3 +329,16 @@ def dying_for_seed_3(config: EpisodeConfig, run_dir: Path) -> dict:
     if config.seed == 3:
         os._exit(3)
     return fake_runner(config, run_dir)
+
+
+def test_a_nerf_runs_identity_spells_out_the_profiles_steps():
+    """`nerf_steps = 0` means the profile's: the hash is of the resolved config (what the
+    run's config.json holds), so a profile change is a new run and resume finds it."""
+    from activescout.nerf import get_profile
+    from activescout.sweep.grid import config_hash, make_run
+
+    implicit = EpisodeConfig(policy="nerf-mi", nerf_profile="tiny")
+    explicit = implicit.override(nerf_steps=get_profile("tiny").steps_per_phase)
+    assert make_run(implicit).config_hash == make_run(explicit).config_hash
+    assert make_run(implicit).config_hash != make_run(implicit.override(nerf_steps=7)).config_hash
+    assert make_run(implicit).config_hash == config_hash(implicit.resolved().to_dict())

@@ -137,6 +137,18 @@ class EpisodeConfig:
     def total_steps(self) -> int:
         return self.survey_images + self.planning_steps * self.control_steps
 
+    def resolved(self) -> EpisodeConfig:
+        """This config with "the profile's" (0) NeRF steps spelled out: what a run records
+        in config.json and what a sweep hashes, so that a profile change is a new run."""
+        if not self.uses_nerf:
+            return self
+        from activescout.nerf.config import get_profile
+
+        steps = get_profile(self.nerf_profile).steps_per_phase
+        pretrain_steps = (self.pretrain_nerf_steps or steps) if self.pretrain_steps else None
+        return self.override(nerf_steps=self.nerf_steps or steps,
+                             pretrain_nerf_steps=pretrain_steps)
+
     @property
     def pretrain_config(self) -> EpisodeConfig | None:
         """The offline variant's pretraining flight: MI flight over the NeRF, with a seed

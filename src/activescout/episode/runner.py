@@ -40,7 +40,7 @@ def run_episode(
     city = city or _load_map(config.map)
     belief = _belief(config, city)
     run_dir = rf.prepare_run_dir(run_dir, force)
-    rf.write_json(run_dir / rf.CONFIG, _resolved_config(config, belief))
+    rf.write_json(run_dir / rf.CONFIG, _resolved_config(config))
     recorder = _recorder(run_dir, "", config, city, belief)
     if live:
         from activescout.report.live import RerunLiveSink, TeeRecorder  # rerun: on use only
@@ -122,13 +122,9 @@ def _belief(config: EpisodeConfig, city: CityMap):
     return nerf_belief_for(config, city)
 
 
-def _resolved_config(config: EpisodeConfig, belief) -> dict:
-    if belief is not None and not config.nerf_steps:
-        config = config.override(nerf_steps=belief.steps_per_phase)  # the profile's
-    if belief is not None and config.pretrain_steps and not config.pretrain_nerf_steps:
-        config = config.override(pretrain_nerf_steps=belief.nerf.cfg.steps_per_phase)
+def _resolved_config(config: EpisodeConfig) -> dict:
     return {
-        "config": config.to_dict(),
+        "config": config.resolved().to_dict(),
         "depth": {"kind": DEPTH_KIND, "sky_m": SKY_DEPTH_M},
         "versions": rf.package_versions(),
     }

@@ -93,7 +93,7 @@ class SweepSpec:
 
 
 def make_run(config: EpisodeConfig, varied: dict | None = None) -> RunSpec:
-    digest = config_hash(config.to_dict())
+    digest = config_hash(config.resolved().to_dict())  # as the run's config.json has it
     parts = [config.map, config.policy, config.target_policy, f"s{config.seed}"]
     parts += [f"{_short(k)}{_value_text(v)}" for k, v in (varied or {}).items()]
     return RunSpec(name="-".join(parts + [digest]), config_hash=digest, config=config)
