@@ -268,7 +268,7 @@ def psnr_comparison_figure(runs: list[Run]):
             ax.fill_between(table.index, mean - std, mean + std, color=c, alpha=0.2, lw=0)
         ax.set_title(f"{map_name}: NeRF PSNR on the 20 most recent images "
                      "(mean ± std over seeds)", fontsize=9)
-        ax.set_xlabel("planning step (-1: after the survey)")
+        ax.set_xlabel("planning step (0: the training after the survey)")
         ax.set_ylabel("PSNR (dB)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="lower right")
