@@ -395,7 +395,7 @@ class NerfEnsemble:
         return float(np.mean(values))
 
     def _psnr_sampled(self, n_views: int, pixels: int) -> float:
-        self._views(n_views)  # the same checks
+        self._require_images()
         b = self.buffer
         images = torch.arange(max(0, b.n - n_views), b.n, device=self.device)
         # its own generator: evaluating must not change what training draws next
@@ -408,10 +408,13 @@ class NerfEnsemble:
         mse = ((pred - true.view(len(images), pixels, 3)) ** 2).mean(dim=(1, 2))
         return float((10.0 * torch.log10(1.0 / mse.clamp(min=1e-10))).mean())
 
+    def _require_images(self) -> None:
+        if self.buffer is None or self.buffer.n == 0:
+            raise UserError("no observed images to evaluate; call observe() first")
+
     def _views(self, views) -> list[tuple[np.ndarray, np.ndarray]]:
         if isinstance(views, int | np.integer):
-            if self.buffer is None or self.buffer.n == 0:
-                raise UserError("no observed images to evaluate; call observe() first")
+            self._require_images()
             b = self.buffer
             idx = range(max(0, b.n - int(views)), b.n)
             h, w = b.intrinsics.height_px, b.intrinsics.width_px
