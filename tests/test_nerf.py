@@ -212,6 +212,23 @@ def test_nan_loss_is_reported_and_model_unchanged(scene):
     assert all(torch.equal(before[k], after[k]) for k in before)
 
 
+def test_nan_gradient_with_finite_loss_is_reported_and_model_unchanged(scene):
+    city, _, poses, images = scene
+    nerf = _small(city)
+    nerf.observe(*images[0], poses[0])
+    nerf.train(2)
+    before = {k: v.clone() for k, v in nerf.fields.state_dict().items()}
+    # one NaN in one member's table gradient, the loss itself finite
+    hook = nerf.fields[1].encoding.plane_table.register_hook(
+        lambda g: g.index_fill(0, torch.tensor([7]), float("nan")))
+    with pytest.raises(NonFiniteLossError, match="non-finite gradients"):
+        nerf.train(1)
+    after = nerf.fields.state_dict()
+    assert all(torch.equal(before[k], after[k]) for k in before)
+    hook.remove()
+    nerf.train(1)  # and training goes on once the gradients are finite again
+
+
 @pytest.mark.skipif(torch.cuda.is_available(), reason="a GPU is present")
 def test_cuda_without_gpu_is_a_clear_error():
     with pytest.raises(UserError, match="no GPU"):
@@ -283,3 +300,21 @@ def test_plane_encoding_matches_plain_bilinear_interpolation():
     assert torch.allclose(out, ref, atol=1e-5)
     assert torch.allclose(enc.plane_table.grad, plane.grad, atol=1e-4)
     assert torch.allclose(enc.line_table.grad, line.grad, atol=1e-4)
+
+
+def test_occupancy_density_refresh_reaches_cells_seen_after_the_last_refresh():
+    from activescout.nerf.occupancy import OccupancyGrid
+
+    grid = OccupancyGrid(np.zeros(3), np.full(3, 10.0), 1.0, 2, 0.01, 0.9,
+                         torch.device("cpu"))
+    gen = torch.Generator().manual_seed(0)
+    dense = lambda p: torch.ones(len(p))  # noqa: E731 - a field dense everywhere
+    first = torch.tensor([[0.5, 0.5, 0.5], [1.5, 0.5, 0.5]])
+    grid.mark(first, torch.empty(0, 3))
+    grid.update(dense, 1000, gen)
+    later = torch.tensor([[8.5, 8.5, 8.5]])
+    grid.mark(later, torch.empty(0, 3))
+    grid.update(dense, 1000, gen)
+    flat, _ = grid.cell_index(torch.cat([first, later]))
+    assert torch.all(grid.ema[flat] > 0.5)
+    assert int((grid.ema > 0).sum()) == 3  # only seen cells are refreshed

@@ -37,6 +37,7 @@ class OccupancyGrid:
         self.seen = torch.zeros(n, dtype=torch.bool, device=device)
         self.surface = torch.zeros(n, dtype=torch.bool, device=device)
         self._stale = True
+        self._free_seen: torch.Tensor | None = None  # flat indices; None: to recompute
 
     # the occupied bits are derived from seen / surface / ema; many images are marked
     # between two queries (one per control step), so they are recomputed only when read
@@ -113,12 +114,15 @@ class OccupancyGrid:
         self.seen[flat[inside]] = True
         self.surface[flat[inside]] = True
         self._stale = True
+        self._free_seen = None
 
     @torch.no_grad()
     def update(self, density_fn: Callable[[torch.Tensor], torch.Tensor], n_cells: int,
                generator: torch.Generator) -> None:
         """Refresh the density estimate of up to ``n_cells`` random seen cells."""
-        candidates = torch.nonzero(self.seen & ~self.surface).squeeze(1)
+        if self._free_seen is None:  # a scan of every cell: once per batch of new images
+            self._free_seen = torch.nonzero(self.seen & ~self.surface).squeeze(1)
+        candidates = self._free_seen
         if len(candidates) == 0:
             return
         if len(candidates) > n_cells:
@@ -161,3 +165,4 @@ class OccupancyGrid:
         self.seen = mask(state["seen"])
         self.surface = mask(state["surface"])
         self._stale = True
+        self._free_seen = None

@@ -19,6 +19,14 @@ class NonFiniteLossError(RuntimeError):
     """A training step produced NaN or infinity; the step was not applied."""
 
 
+def grads_finite(params: list[torch.Tensor]) -> bool:
+    """Whether every gradient is finite: one sum per gradient, since a NaN or infinity
+    anywhere makes its sum non-finite (a norm, or ``clip_grad_norm_``, also rescales
+    every gradient: three passes over the tables instead of one)."""
+    sums = [p.grad.sum() for p in params if p.grad is not None]
+    return bool(torch.isfinite(torch.stack(sums).sum())) if sums else True
+
+
 class Trainer:
     def __init__(self, fields: nn.ModuleList, occupancy: OccupancyGrid, config: NerfConfig,
                  generator: torch.Generator, device: torch.device) -> None:
@@ -90,8 +98,7 @@ class Trainer:
                 f"{self.step_count}. Check the images and lower the learning rate"
             )
         total.backward()
-        grad_norm = torch.nn.utils.clip_grad_norm_(self.params, float("inf"))
-        if not torch.isfinite(grad_norm):
+        if not grads_finite(self.params):
             self.optimizer.zero_grad(set_to_none=True)
             raise NonFiniteLossError(
                 f"training step {self.step_count + 1} gave non-finite gradients; the step "
