@@ -19,19 +19,32 @@ def small_city():
     return box_city(BOXES)
 
 
+# An episode of 30 control steps at 64 px: seconds, with every part exercised. Tests that
+# need a different episode override fields of this one (tiny_episode(planning_steps=2)).
+TINY_EPISODE = dict(
+    map="boxes",
+    policy="gt-mi",
+    planning_steps=3,
+    control_steps=8,
+    survey_images=6,
+    candidates=4,
+    particles=3,
+    width_px=64,
+    height_px=64,
+    visibility_px=32,
+    turn_steps=3,
+)
+
+
+# shorter still, for tests that need several runs (reports, sweeps), not long ones
+SHORT_EPISODE = dict(planning_steps=2, control_steps=5, survey_images=4, candidates=3,
+                     particles=2, turn_steps=2)
+
+
+def tiny_episode(**overrides) -> EpisodeConfig:
+    return EpisodeConfig(**{**TINY_EPISODE, **overrides})
+
+
 @pytest.fixture
 def tiny_config():
-    """An episode of 30 control steps at 64 px: seconds, with every part exercised."""
-    return EpisodeConfig(
-        map="boxes",
-        policy="gt-mi",
-        planning_steps=3,
-        control_steps=8,
-        survey_images=6,
-        candidates=4,
-        particles=3,
-        width_px=64,
-        height_px=64,
-        visibility_px=32,
-        turn_steps=3,
-    )
+    return tiny_episode()

@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import SHORT_EPISODE, tiny_episode
 from PIL import Image
 from typer.testing import CliRunner
 
-from activescout.episode.config import EpisodeConfig
 from activescout.errors import UserError
 from activescout.recording.metrics import tracking_error_summary
 from activescout.report.build import write_report
@@ -22,18 +22,6 @@ from activescout.report.runs import load_run, load_runs, method_label
 from activescout.report.table import paper_table, to_latex, with_paper
 
 POLICIES, SEEDS = ("gt-mi", "gt-map"), (1, 2)
-SHORT = dict(
-    map="boxes",  # not a built map: the report must cope (trajectory without buildings)
-    planning_steps=2,
-    control_steps=5,
-    survey_images=4,
-    candidates=3,
-    particles=2,
-    width_px=64,
-    height_px=64,
-    visibility_px=32,
-    turn_steps=2,
-)
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +31,7 @@ def sweep(tmp_path_factory, small_city):
     root = tmp_path_factory.mktemp("sweep")
     for policy in POLICIES:
         for seed in SEEDS:
-            config = EpisodeConfig(policy=policy, seed=seed, **SHORT)
+            config = tiny_episode(policy=policy, seed=seed, **SHORT_EPISODE)
             run_episode(config, root / "runs" / policy / f"s{seed}", city=small_city)
     return root / "runs"
 
@@ -244,7 +232,7 @@ def test_live_sink_streams_an_episode_without_changing_it(sweep, tmp_path, small
     from activescout.episode import runner
     from activescout.report.live import RerunLiveSink, TeeRecorder
 
-    config = EpisodeConfig(policy="gt-mi", seed=1, **SHORT)
+    config = tiny_episode(policy="gt-mi", seed=1, **SHORT_EPISODE)
     stream = rr.RecordingStream("activescout-test", recording_id="live")
     stream.save(tmp_path / "live.rrd")
     sink = RerunLiveSink(small_city, Intrinsics(64, 64, 90.0), stream=stream)

@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import SHORT_EPISODE, TINY_EPISODE
 from typer.testing import CliRunner
 
 from activescout.episode.config import EpisodeConfig
@@ -35,8 +36,9 @@ from activescout.sweep import (
 )
 from activescout.sweep.worker import episode_runner
 
-TINY = dict(planning_steps=2, control_steps=5, survey_images=4, candidates=3, particles=2,
-            width_px=64, height_px=64, visibility_px=32, turn_steps=2)
+# conftest's short episode as sweep settings (the map and policy are the grid's)
+TINY = {**{k: v for k, v in TINY_EPISODE.items() if k not in ("map", "policy")},
+        **SHORT_EPISODE}
 TINY_SETS = [arg for k, v in TINY.items() for arg in ("--set", f"{k}={v}")]
 GRID = SweepSpec(maps=("tiny",), policies=("gt-mi", "gt-map"), seeds=(3, 4), settings=TINY)
 PAIR = SweepSpec(maps=("tiny",), policies=("gt-mi",), seeds=(3, 4), settings=TINY)  # in GRID
