@@ -4,14 +4,17 @@
     python bench/bench_nerf.py                      # both parts, CPU, cpu-fast profile
     python bench/bench_nerf.py --part throughput --throughput-steps 20
     python bench/bench_nerf.py --part quality --phase-seconds 30 --profile cpu-fast
+    python bench/bench_nerf.py --part quality --profile cpu-fine --psnr-pixels 1024
     python bench/bench_nerf.py --device cuda --profile paper --phase-steps 4000
     python bench/bench_nerf.py --part occupancy --threads 1   # seen-space marking
 
 Throughput: the same survey images, sampler, renderer, loss and MLP (2 x 128) for each
 encoding; the baseline is a pure-torch hash grid (a Python loop over 16 levels and 8
 corners, fp32, the default Adam), the others use fused gathers, bf16 autocast of the MLP
-and fused Adam. Quality: phase 1 trains on the 30-image survey (camera at 150 m, a full
-yaw turn, pitch around -45 deg), phase 2 adds more views; after each phase (and at a
+and fused Adam, or lazy Adam (cpu-fine's 1 m planes, with dense Adam too for the
+ratio), at cpu-fast's 1024 rays per member and step. Quality: phase 1 trains on the
+30-image survey (camera at 150 m, a full yaw turn, pitch around -45 deg), phase 2 adds
+more views; after each phase (and at a
 few times inside it) the PSNR of the ensemble-mean colour on the 20 most recent images,
 the paper's Figure 7 metric.
 """
@@ -60,9 +63,11 @@ def throughput(city, images, device: str, steps: int, rounds: int, seed: int,
           f"best of {rounds} rounds of "
           f"{steps} steps (baseline {max(2, steps // 4)}), rounds interleaved across variants; "
           f"device {device}, torch threads {torch.get_num_threads()}) ==")
-    base = get_profile("cpu-fast")
-    base = dataclasses.replace(base, trainer=dataclasses.replace(base.trainer,
-                                                                 rays_per_batch=rays))
+    def with_rays(cfg):
+        return dataclasses.replace(cfg, trainer=dataclasses.replace(cfg.trainer,
+                                                                    rays_per_batch=rays))
+
+    base, fine = with_rays(get_profile("cpu-fast")), with_rays(get_profile("cpu-fine"))
     variants = {
         "naive hash (baseline)": dataclasses.replace(
             base, encoding=dataclasses.replace(base.encoding, kind="hash-naive"),
@@ -71,6 +76,9 @@ def throughput(city, images, device: str, steps: int, rounds: int, seed: int,
         "fused hash, bf16, fused Adam": dataclasses.replace(
             base, encoding=dataclasses.replace(base.encoding, kind="hash")),
         "planes (cpu-fast)": base,
+        "planes 1 m, dense fused Adam": dataclasses.replace(
+            fine, trainer=dataclasses.replace(fine.trainer, lazy_tables=False)),
+        "planes 1 m, lazy Adam (cpu-fine)": fine,
     }
     nerfs = {}
     for name, cfg in variants.items():
@@ -160,7 +168,7 @@ def quality(city, world, rng, args) -> None:
                 break
         train_s = time.perf_counter() - start - sum(m[3] for m in marks)
         t0 = time.perf_counter()
-        p20 = nerf.psnr(20)
+        p20 = nerf.psnr(20, pixels=args.psnr_pixels or None)
         print(f"phase {name!r}: {nerf.n_images} images, {steps} steps, {train_s:.1f} s "
               f"training -> PSNR on the 20 most recent images {p20:.2f} dB "
               f"(evaluation {time.perf_counter() - t0:.1f} s)")
@@ -177,7 +185,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: the cores)")
     ap.add_argument("--throughput-steps", type=int, default=12)
     ap.add_argument("--rounds", type=int, default=3)
-    ap.add_argument("--throughput-rays", type=int, default=4096,
+    ap.add_argument("--psnr-pixels", type=int, default=0,
+                    help="score PSNR on this many random pixels per image (0: whole images)")
+    ap.add_argument("--throughput-rays", type=int, default=1024,
                     help="rays per member and step for the throughput part")
     ap.add_argument("--phase-seconds", type=float, default=30.0)
     ap.add_argument("--phase-steps", type=int, default=0, help="steps per phase (0: time)")

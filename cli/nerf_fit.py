@@ -17,7 +17,7 @@ def nerf_fit(
     images: int = typer.Option(30, "--images", min=1, help="Survey images to train on."),
     steps: int = typer.Option(None, "--steps", min=0,
                               help="Training steps (default: the profile's steps per phase)."),
-    profile: str = typer.Option("cpu-fast", "--profile", help="cpu-fast, paper or tiny."),
+    profile: str = typer.Option("cpu-fast", "--profile", help="cpu-fast, cpu-fine, paper or tiny."),
     out: Path = typer.Option(Path("runs/nerf-fit"), "--out", help="Folder for PNGs + model."),
     device: str = typer.Option("cpu", "--device", help="cpu or cuda."),
     held_out: int = typer.Option(4, "--held-out", min=1, help="Held-out views to score."),

@@ -64,7 +64,7 @@ def run(
         help="Training steps per phase of the pretraining flight (the paper: 4000, then "
         "--nerf-steps 2000). [default: the profile's]",
     ),
-    nerf_profile: str = typer.Option(None, help="NeRF profile: cpu-fast, paper or tiny."),
+    nerf_profile: str = typer.Option(None, help="NeRF profile: cpu-fast, cpu-fine, paper or tiny."),
     device: str = typer.Option(None, help="Where the NeRF trains: auto, cpu or cuda."),
     force: bool = typer.Option(False, help="Replace an existing run folder."),
     live: bool = typer.Option(False, help="Also stream the run to a Rerun viewer."),

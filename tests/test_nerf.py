@@ -318,3 +318,19 @@ def test_occupancy_density_refresh_reaches_cells_seen_after_the_last_refresh():
     flat, _ = grid.cell_index(torch.cat([first, later]))
     assert torch.all(grid.ema[flat] > 0.5)
     assert int((grid.ema > 0).sum()) == 3  # only seen cells are refreshed
+
+
+def test_lazy_table_adam_trains_to_the_same_bar(scene):
+    """The tiny profile with cpu-fine's optimiser (sparse table gradients, lazy Adam)."""
+    city, _, poses, images = scene
+    cfg = get_profile("tiny")
+    cfg = dataclasses.replace(cfg, trainer=dataclasses.replace(cfg.trainer, lazy_tables=True))
+    nerf = NerfEnsemble(city_scene_box(city), cfg, seed=3, map_name="boxes")
+    for (rgb, depth), pose in zip(images, poses, strict=True):
+        nerf.observe(rgb, depth, pose)
+    first = nerf.train(1)
+    last = nerf.train(TRAIN_STEPS)
+    assert type(nerf.trainer.optimizer).__name__ == "LazyAdam"
+    assert last["loss"] < 0.5 * first["loss"]
+    assert nerf.psnr(len(images)) > PSNR_BAR_DB
+    assert get_profile("cpu-fine").trainer.lazy_tables

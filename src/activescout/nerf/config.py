@@ -105,7 +105,10 @@ class TrainerConfig:
     depth_weight: float | None = None
     opacity_weight: float = 1.0
     bf16: bool = True  # autocast of the MLP (AMX-BF16 on this CPU, tensor cores on GPU)
-    fused_adam: bool = True
+    # tables: sparse gradients and Adam on the touched rows only (nerf/optim.py); the MLP
+    # gets plain Adam from the same optimiser. False: torch's Adam over every parameter
+    lazy_tables: bool = False
+    fused_adam: bool = True  # torch's fused Adam kernel when lazy_tables is False
 
 
 @dataclass(frozen=True)
@@ -157,6 +160,13 @@ def _profiles() -> dict[str, NerfConfig]:
         # Instant-NGP's / nerfstudio's optimiser settings
         trainer=TrainerConfig(rays_per_batch=4096, lr=1e-2, lr_mlp=3e-3),
     )
+    # cpu-fast with 1 m texels on the finest xy plane (a fifth level): 4x the table rows,
+    # which only lazy Adam keeps at cpu-fast's cost per step (nerf/README.md, "Measured")
+    cpu_fine = NerfConfig(
+        name="cpu-fine",
+        encoding=EncodingConfig(plane_levels=5, plane_finest_m=1.0),
+        trainer=TrainerConfig(lazy_tables=True),
+    )
     tiny = NerfConfig(
         name="tiny",
         steps_per_phase=150,
@@ -169,15 +179,16 @@ def _profiles() -> dict[str, NerfConfig]:
                               occ_update_cells=32768),
         trainer=TrainerConfig(rays_per_batch=1024, recent_images=4, lr=1e-2, lr_mlp=3e-3),
     )
-    return {p.name: p for p in (cpu_fast, paper, tiny)}
+    return {p.name: p for p in (cpu_fast, cpu_fine, paper, tiny)}
 
 
 PROFILES = _profiles()
 
 
 def get_profile(name: str) -> NerfConfig:
-    """The named profile: ``cpu-fast`` (default on CPU), ``paper`` (the paper's settings:
-    hash grid, 4000 steps per phase, 320 x 320) or ``tiny`` (unit tests)."""
+    """The named profile: ``cpu-fast`` (default on CPU), ``cpu-fine`` (1 m texels, lazy
+    Adam: sharper at the same cost per step, 4x the memory), ``paper`` (the paper's
+    settings: hash grid, 4000 steps per phase, 320 x 320) or ``tiny`` (unit tests)."""
     if name not in PROFILES:
         raise UserError(f"unknown NeRF profile {name!r}; choose one of {', '.join(PROFILES)}")
     return PROFILES[name]

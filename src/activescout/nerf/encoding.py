@@ -24,10 +24,14 @@ _PRIMES = (1, 2654435761, 805459861)
 
 class WeightedGather(torch.autograd.Function):
     """``out[n, g] = sum_j w[n, g, j] * table[idx[n, g, j]]``: interpolation of every level
-    and corner in one gather; the backward pass is one scatter-add into the table."""
+    and corner in one gather. The table's gradient is one scatter-add into a dense
+    tensor, or with ``sparse`` the uncoalesced sparse tensor of the same sum (one row per
+    gathered corner), which :class:`activescout.nerf.optim.LazyAdam` adds up itself: no
+    table-sized tensor to zero per step."""
 
     @staticmethod
-    def forward(ctx, table: torch.Tensor, idx: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    def forward(ctx, table: torch.Tensor, idx: torch.Tensor, w: torch.Tensor,
+                sparse: bool = False) -> torch.Tensor:
         # embedding_bag with per-sample weights is the gather and the weighted sum in one
         # kernel (fbgemm on CPU): ~3x faster than index_select then multiply and sum
         corners = idx.shape[-1]
@@ -35,21 +39,31 @@ class WeightedGather(torch.autograd.Function):
                               per_sample_weights=w.reshape(-1, corners).to(table.dtype))
         ctx.save_for_backward(idx, w)
         ctx.table_shape = table.shape
+        ctx.sparse = sparse
         return out.view(*idx.shape[:-1], table.shape[1])
 
     @staticmethod
     def backward(ctx, grad_out: torch.Tensor):
         idx, w = ctx.saved_tensors
         src = (grad_out.unsqueeze(-2) * w.unsqueeze(-1)).reshape(-1, ctx.table_shape[1])
+        if ctx.sparse:
+            grad = torch.sparse_coo_tensor(idx.reshape(1, -1), src, ctx.table_shape,
+                                           check_invariants=False)
+            return grad, None, None, None
         grad = torch.zeros(ctx.table_shape, dtype=src.dtype, device=src.device)
         grad.index_add_(0, idx.reshape(-1), src)
-        return grad, None, None
+        return grad, None, None, None
 
 
 class Encoding(nn.Module):
-    """Base class: a scene box in metres and an output width."""
+    """Base class: a scene box in metres and an output width.
+
+    ``sparse_grad``: the fused encodings give their tables sparse gradients (for
+    :class:`activescout.nerf.optim.LazyAdam`); set by the field from the trainer config.
+    """
 
     out_dim: int
+    sparse_grad: bool = False
 
     def __init__(self, lo_m: np.ndarray, hi_m: np.ndarray) -> None:
         super().__init__()
@@ -59,6 +73,12 @@ class Encoding(nn.Module):
     @property
     def extent_m(self) -> np.ndarray:
         return (self.hi_m - self.lo_m).cpu().numpy().astype(np.float64)
+
+    def gather(self, table: torch.Tensor, idx: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+        # a table with fewer rows than the gathered corners has a smaller dense gradient
+        # than a sparse one (the z lines: ~600 rows, 16k corners a step)
+        sparse = self.sparse_grad and table.shape[0] > idx.numel()
+        return WeightedGather.apply(table, idx, w, sparse)
 
     def local(self, points_m: torch.Tensor) -> torch.Tensor:
         """Points relative to the box corner, clamped into the box (NaN to the corner, so a
@@ -135,7 +155,7 @@ class PlaneEncoding(Encoding):
         base = self.offsets[:, None] + ib.long() * n_a + ia.long()
         idx = torch.stack([base, base + 1, base + n_a, base + n_a + 1], dim=-1)
         w = torch.stack([(1 - fa) * (1 - fb), fa * (1 - fb), (1 - fa) * fb, fa * fb], dim=-1)
-        feats = [WeightedGather.apply(self.plane_table, idx, w)]  # (G, N, F)
+        feats = [self.gather(self.plane_table, idx, w)]  # (G, N, F)
         if self.n_lines:
             cz = p[2:3] * self.scale_z[:, None]  # (L, N)
             iz = torch.clamp(cz.floor(), max=(self.n_z - 2).to(cz.dtype)[:, None]).clamp(min=0)
@@ -143,7 +163,7 @@ class PlaneEncoding(Encoding):
             zb = self.z_off[:, None] + iz.long()
             idx_z = torch.stack([zb, zb + 1], dim=-1)
             w_z = torch.stack([1 - fz, fz], dim=-1)
-            feats.append(WeightedGather.apply(self.line_table, idx_z, w_z))
+            feats.append(self.gather(self.line_table, idx_z, w_z))
         # (N, (G + L) * F): per point, the features of each plane then of each line
         return torch.cat(feats, dim=0).permute(1, 0, 2).reshape(points_m.shape[0], -1)
 
@@ -195,7 +215,7 @@ class HashEncoding(Encoding):
         idx = idx + self.offsets[:, None]
         wc = torch.where(self.corners.bool(), frac[:, :, None, :], 1 - frac[:, :, None, :])
         w = wc.prod(-1)  # (N, L, 8)
-        return WeightedGather.apply(self.table, idx, w).flatten(1)
+        return self.gather(self.table, idx, w).flatten(1)
 
 
 class NaiveHashEncoding(Encoding):

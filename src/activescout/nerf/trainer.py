@@ -11,6 +11,7 @@ from activescout.nerf import losses
 from activescout.nerf.buffer import ImageBuffer
 from activescout.nerf.config import NerfConfig
 from activescout.nerf.occupancy import OccupancyGrid
+from activescout.nerf.optim import LazyAdam
 from activescout.nerf.renderer import composite
 from activescout.nerf.sampler import ray_box, training_intervals
 
@@ -39,11 +40,13 @@ class Trainer:
         tables = [p for f in fields for p in f.encoding.parameters()]
         others = [p for f in fields for n, p in f.named_parameters()
                   if not n.startswith("encoding.")]
-        fused = tc.fused_adam and device.type in ("cpu", "cuda")
-        self.optimizer = torch.optim.Adam(
-            [{"params": tables, "lr": tc.lr}, {"params": others, "lr": tc.lr_mlp}],
-            betas=tc.betas, eps=tc.eps, fused=fused,
-        )
+        groups = [{"params": tables, "lr": tc.lr}, {"params": others, "lr": tc.lr_mlp}]
+        if tc.lazy_tables:
+            self.optimizer: torch.optim.Optimizer = LazyAdam(groups, betas=tc.betas,
+                                                             eps=tc.eps)
+        else:
+            fused = tc.fused_adam and device.type in ("cpu", "cuda")
+            self.optimizer = torch.optim.Adam(groups, betas=tc.betas, eps=tc.eps, fused=fused)
         self.params = tables + others
         self.step_count = 0
         self.rgb_ema: float | None = None

@@ -1,0 +1,84 @@
+"""Adam that updates only the rows of a feature table that a step touched ("lazy" Adam).
+
+A training step of 1024 rays touches a few ten thousand rows of tables with millions
+of rows. Dense Adam would zero, norm-check and update every row every step: on this CPU
+that was ~30 % of a cpu-fast step, more than the encoding's own gather and scatter
+(``python bench/bench_nerf.py --part throughput`` measures both in one run). Instant-NGP's
+optimiser skips untouched entries the same way; ``torch.optim.SparseAdam`` does too, but
+coalesces each sparse gradient by sorting it first, which costs as much as the dense
+update here.
+
+Tables get sparse gradients from :class:`activescout.nerf.encoding.WeightedGather`
+(uncoalesced: one row index per gathered corner). ``step`` scatter-adds them into a
+persistent accumulator, finds the touched rows with one scan of a flag per row, and runs
+Adam on those rows only; their moments and the step count used for bias correction are
+kept as in ``torch.optim.Adam`` (same state keys, so checkpoints load in either). Dense
+gradients (the MLP) get the ordinary Adam update on the whole tensor.
+"""
+
+from __future__ import annotations
+
+import torch
+
+
+class LazyAdam(torch.optim.Optimizer):
+    def __init__(self, params, lr: float = 1e-3, betas: tuple[float, float] = (0.9, 0.999),
+                 eps: float = 1e-8) -> None:
+        super().__init__(params, {"lr": lr, "betas": betas, "eps": eps})
+        # per sparse parameter: (gradient accumulator, touched-row flags); zero between steps
+        self._scratch: dict[torch.Tensor, tuple[torch.Tensor, torch.Tensor]] = {}
+
+    @torch.no_grad()
+    def step(self, closure=None):  # noqa: D102 - torch.optim.Optimizer's contract
+        loss = closure() if closure is not None else None
+        for group in self.param_groups:
+            for p in group["params"]:
+                if p.grad is not None:
+                    self._update(p, group)
+        return loss
+
+    def _update(self, p: torch.Tensor, group: dict) -> None:
+        state = self.state[p]
+        if not state:
+            state["step"] = torch.zeros((), dtype=torch.float32)
+            state["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+            state["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+        state["step"] += 1
+        t = float(state["step"])
+        if p.grad.is_sparse:
+            rows, grad = self._touched_rows(p)
+            moments = [state["exp_avg"].index_select(0, rows),
+                       state["exp_avg_sq"].index_select(0, rows)]
+            value = p.index_select(0, rows)
+            _adam(value, *moments, grad, t, group)
+            p.index_copy_(0, rows, value)
+            state["exp_avg"].index_copy_(0, rows, moments[0])
+            state["exp_avg_sq"].index_copy_(0, rows, moments[1])
+        else:
+            _adam(p, state["exp_avg"], state["exp_avg_sq"], p.grad, t, group)
+
+    def _touched_rows(self, p: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The rows the sparse gradient of ``p`` touched, and their summed gradients."""
+        if p not in self._scratch:
+            self._scratch[p] = (torch.zeros_like(p),
+                                torch.zeros(p.shape[0], dtype=torch.bool, device=p.device))
+        acc, touched = self._scratch[p]
+        index, values = p.grad._indices()[0], p.grad._values()
+        acc.index_add_(0, index, values.to(acc.dtype))
+        touched.index_fill_(0, index, True)
+        rows = touched.nonzero().squeeze(1)
+        grad = acc.index_select(0, rows)
+        acc.index_fill_(0, rows, 0.0)
+        touched.index_fill_(0, rows, False)
+        return rows, grad
+
+
+def _adam(value: torch.Tensor, exp_avg: torch.Tensor, exp_avg_sq: torch.Tensor,
+          grad: torch.Tensor, t: float, group: dict) -> None:
+    """One Adam update of ``value`` and its moments, in place (Kingma and Ba, Alg. 1)."""
+    beta1, beta2 = group["betas"]
+    exp_avg.lerp_(grad, 1.0 - beta1)
+    exp_avg_sq.mul_(beta2).addcmul_(grad, grad, value=1.0 - beta2)
+    denom = (exp_avg_sq / (1.0 - beta2**t)).sqrt_().add_(group["eps"])
+    value.addcdiv_(exp_avg, denom, value=-group["lr"] / (1.0 - beta1**t))
+
