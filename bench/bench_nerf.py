@@ -156,11 +156,15 @@ def quality(city, world, rng, args) -> None:
             elapsed = time.perf_counter() - start - sum(m[3] for m in marks)
             if args.phase_steps <= 0 and elapsed >= next_mark:
                 t0 = time.perf_counter()
-                views = [(nerf.buffer.rgb[i].cpu().numpy().reshape(
-                    cfg.image_px, cfg.image_px, 3), nerf.buffer.poses[i]) for i in probe]
-                p = nerf.psnr(views)
+                if args.psnr_pixels:  # the metric itself, sampled: as cheap as 4 views
+                    p = nerf.psnr(20, pixels=args.psnr_pixels)
+                else:
+                    views = [(nerf.buffer.rgb[i].cpu().numpy().reshape(
+                        cfg.image_px, cfg.image_px, 3), nerf.buffer.poses[i]) for i in probe]
+                    p = nerf.psnr(views)
                 marks.append((elapsed, steps, p, time.perf_counter() - t0))
-                print(f"  {name}: {elapsed:6.1f} s training, {steps:5d} steps, PSNR(4 recent) "
+                which = "20 recent, sampled" if args.psnr_pixels else "4 recent"
+                print(f"  {name}: {elapsed:6.1f} s training, {steps:5d} steps, PSNR({which}) "
                       f"{p:5.2f} dB, loss {stats['loss']:.4f} (rgb {stats['rgb_l1']:.4f}, "
                       f"depth {stats['depth_l1']:.4f} x {stats['depth_weight']:.2f})")
                 next_mark += args.phase_seconds / args.marks
