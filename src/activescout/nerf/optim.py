@@ -1,12 +1,14 @@
 """Adam that updates only the rows of a feature table that a step touched ("lazy" Adam).
 
 A training step of 1024 rays touches a few ten thousand rows of tables with millions
-of rows. Dense Adam would zero, norm-check and update every row every step: on this CPU
-that was ~30 % of a cpu-fast step, more than the encoding's own gather and scatter
-(``python bench/bench_nerf.py --part throughput`` measures both in one run). Instant-NGP's
-optimiser skips untouched entries the same way; ``torch.optim.SparseAdam`` does too, but
-coalesces each sparse gradient by sorting it first, which costs as much as the dense
-update here.
+of rows, and dense Adam zeroes and updates every row every step. With cpu-fine's 1 m
+planes (48.5 M entries) that made a step 2.6x dearer; lazily it costs what cpu-fast's
+12.4 M-entry step costs with dense fused Adam (``python bench/bench_nerf.py --part
+throughput`` measures both in one run). On cpu-fast's own tables it gains little and at
+4096 rays loses (the row gathers grow with the batch), so cpu-fast keeps dense Adam.
+Instant-NGP's optimiser skips untouched entries the same way; ``torch.optim.SparseAdam``
+does too, but coalesces each sparse gradient by sorting it first, which costs as much
+as the dense update here.
 
 Tables get sparse gradients from :class:`activescout.nerf.encoding.WeightedGather`
 (uncoalesced: one row index per gathered corner). ``step`` scatter-adds them into a
