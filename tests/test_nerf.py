@@ -52,10 +52,11 @@ def scene(threads):
     return city, world, poses, images
 
 
-@pytest.fixture(scope="module")
-def trained(scene):
+def _fit(scene, cfg) -> tuple[NerfEnsemble, dict]:
+    """An ensemble of ``cfg`` trained on every image of the scene: 1 step, then
+    TRAIN_STEPS more; PSNR on all images before and after."""
     city, _, poses, images = scene
-    nerf = NerfEnsemble(city_scene_box(city), get_profile("tiny"), seed=3, map_name="boxes")
+    nerf = NerfEnsemble(city_scene_box(city), cfg, seed=3, map_name="boxes")
     for (rgb, depth), pose in zip(images, poses, strict=True):
         nerf.observe(rgb, depth, pose)
     psnr_before = nerf.psnr(len(images))
@@ -63,6 +64,11 @@ def trained(scene):
     last = nerf.train(TRAIN_STEPS)
     return nerf, {"psnr_before": psnr_before, "psnr_after": nerf.psnr(len(images)),
                   "loss_first": first["loss"], "loss_last": last["loss"], "stats": last}
+
+
+@pytest.fixture(scope="module")
+def trained(scene):
+    return _fit(scene, get_profile("tiny"))
 
 
 def test_training_lowers_loss_and_lifts_psnr(trained):
@@ -199,32 +205,35 @@ def test_bad_inputs(scene):
         nerf.render(np.array([1e4, 0.0, 10.0, 0.0, 0.0]))
 
 
-def test_nan_loss_is_reported_and_model_unchanged(scene):
+def _trained_on_one_image(scene) -> NerfEnsemble:
     city, _, poses, images = scene
     nerf = _small(city)
     nerf.observe(*images[0], poses[0])
     nerf.train(2)
+    return nerf
+
+
+def _assert_step_refused(nerf: NerfEnsemble, match: str) -> None:
+    """The next training step raises NonFiniteLossError and leaves the model as it was."""
     before = {k: v.clone() for k, v in nerf.fields.state_dict().items()}
-    nerf.buffer.depth[0, :] = float("nan")  # corrupt the buffer behind the validation
-    with pytest.raises(NonFiniteLossError, match="not applied"):
+    with pytest.raises(NonFiniteLossError, match=match):
         nerf.train(1)
     after = nerf.fields.state_dict()
     assert all(torch.equal(before[k], after[k]) for k in before)
+
+
+def test_nan_loss_is_reported_and_model_unchanged(scene):
+    nerf = _trained_on_one_image(scene)
+    nerf.buffer.depth[0, :] = float("nan")  # corrupt the buffer behind the validation
+    _assert_step_refused(nerf, "not applied")
 
 
 def test_nan_gradient_with_finite_loss_is_reported_and_model_unchanged(scene):
-    city, _, poses, images = scene
-    nerf = _small(city)
-    nerf.observe(*images[0], poses[0])
-    nerf.train(2)
-    before = {k: v.clone() for k, v in nerf.fields.state_dict().items()}
+    nerf = _trained_on_one_image(scene)
     # one NaN in one member's table gradient, the loss itself finite
     hook = nerf.fields[1].encoding.plane_table.register_hook(
         lambda g: g.index_fill(0, torch.tensor([7]), float("nan")))
-    with pytest.raises(NonFiniteLossError, match="non-finite gradients"):
-        nerf.train(1)
-    after = nerf.fields.state_dict()
-    assert all(torch.equal(before[k], after[k]) for k in before)
+    _assert_step_refused(nerf, "non-finite gradients")
     hook.remove()
     nerf.train(1)  # and training goes on once the gradients are finite again
 
@@ -322,15 +331,10 @@ def test_occupancy_density_refresh_reaches_cells_seen_after_the_last_refresh():
 
 def test_lazy_table_adam_trains_to_the_same_bar(scene):
     """The tiny profile with cpu-fine's optimiser (sparse table gradients, lazy Adam)."""
-    city, _, poses, images = scene
     cfg = get_profile("tiny")
     cfg = dataclasses.replace(cfg, trainer=dataclasses.replace(cfg.trainer, lazy_tables=True))
-    nerf = NerfEnsemble(city_scene_box(city), cfg, seed=3, map_name="boxes")
-    for (rgb, depth), pose in zip(images, poses, strict=True):
-        nerf.observe(rgb, depth, pose)
-    first = nerf.train(1)
-    last = nerf.train(TRAIN_STEPS)
+    nerf, r = _fit(scene, cfg)
     assert type(nerf.trainer.optimizer).__name__ == "LazyAdam"
-    assert last["loss"] < 0.5 * first["loss"]
-    assert nerf.psnr(len(images)) > PSNR_BAR_DB
+    assert r["loss_last"] < 0.5 * r["loss_first"]
+    assert r["psnr_after"] > PSNR_BAR_DB
     assert get_profile("cpu-fine").trainer.lazy_tables
