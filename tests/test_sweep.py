@@ -244,6 +244,37 @@ def test_interrupted_sweep_resumes_with_only_the_missing_runs(maps_dir, one_by_o
     assert json.loads((out / MANIFEST).read_text())["status"] == "complete"
 
 
+def test_a_ctrl_c_between_a_runs_end_and_its_record_leaves_it_complete(
+        maps_dir, tmp_path, monkeypatch):
+    """The race the real Ctrl-C above can hit: the run's folder is complete, the sweep
+    has not recorded it yet. The manifest must say what the folder says."""
+    from activescout.sweep import driver
+
+    real_record = driver._record
+    calls = []
+
+    def interrupted_first_record(*args):
+        calls.append(args)
+        if len(calls) == 1:
+            raise KeyboardInterrupt
+        return real_record(*args)
+
+    monkeypatch.setattr(driver, "_record", interrupted_first_record)
+    runs = GRID.runs()
+    out = tmp_path / "race"
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(GRID, out, InlineExecutor(runner=fake_runner), runs=runs)
+    manifest = json.loads((out / MANIFEST).read_text())
+    assert manifest["status"] == "interrupted"
+    statuses = [manifest["runs"][run.name]["status"] for run in runs]
+    assert statuses == ["complete", "pending", "pending", "pending"]
+    assert manifest["runs"][runs[0].name]["te_mean_m"] == float(runs[0].config.seed)
+
+    monkeypatch.setattr(driver, "_record", real_record)
+    result = run_sweep(GRID, out, InlineExecutor(runner=fake_runner), runs=runs)
+    assert (result.counts.skipped, result.counts.done) == (1, 3)
+
+
 def _wait_for_first_complete(out: Path, process: subprocess.Popen, timeout_s: float = 120):
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:

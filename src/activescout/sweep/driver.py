@@ -132,6 +132,7 @@ def run_sweep(
         done, _ = wait(in_flight, timeout=60)
         for future in done:
             _record(result, manifest, executor, in_flight.pop(future), future)
+        _settle_unrecorded(result, manifest, {run.name for run in in_flight.values()})
         counts.running = len(in_flight)
         manifest.write(interrupted=True)
         raise
@@ -179,26 +180,44 @@ def _record(result: SweepResult, manifest: _Manifest, executor: Executor, run: R
         explain = getattr(executor, "explain", None)
         why = explain(exc) if explain else ""
         summary = _failed_in_parent(result.out_dir / run.name, run, exc, why)
-    status = summary.get("status")
-    counts = result.counts
+    _count(result.counts, summary.get("status"))
+    result.summaries[run.name] = manifest.finish(run.name, summary)
+
+
+def _settle_unrecorded(result: SweepResult, manifest: _Manifest,
+                       still_running: set[str]) -> None:
+    """Runs the manifest calls running that no future stands for any more: the Ctrl-C
+    landed between a job's end and its record. Their folders say what happened."""
+    for run in result.runs:
+        if manifest.data["runs"][run.name]["status"] != "running" or run.name in still_running:
+            continue
+        summary = record_outcome(result.out_dir / run.name, _identity(run), "interrupted")
+        _count(result.counts, summary.get("status"))
+        result.summaries[run.name] = manifest.finish(run.name, summary)
+
+
+def _count(counts: SweepCounts, status: str | None) -> None:
     if status == "complete":
         counts.done += 1
     elif status == "interrupted":
         counts.interrupted += 1
     else:
         counts.failed += 1
-    result.summaries[run.name] = manifest.finish(run.name, summary)
 
 
 def _failed_in_parent(run_dir: Path, run: RunSpec, exc: BaseException, why: str = "") -> dict:
     """The worker could not say what happened (it died, or Ray cancelled the task)."""
     cancelled = "Cancel" in type(exc).__name__ or isinstance(exc, KeyboardInterrupt)
-    identity = {k: v for k, v in run.to_dict().items()
-                if k in ("map", "policy", "target_policy", "seed")}
+    identity = _identity(run)
     if cancelled:
         return record_outcome(run_dir, identity, "interrupted")
     error = f"{type(exc).__name__}: {exc}" + (f" ({why})" if why else "")
     return record_outcome(run_dir, identity, "failed", error)
+
+
+def _identity(run: RunSpec) -> dict:
+    return {k: v for k, v in run.to_dict().items()
+            if k in ("map", "policy", "target_policy", "seed")}
 
 
 def _read_summary(run_dir: Path) -> dict:
