@@ -5,6 +5,7 @@
     python bench/bench_nerf.py --part throughput --throughput-steps 20
     python bench/bench_nerf.py --part quality --phase-seconds 30 --profile cpu-fast
     python bench/bench_nerf.py --part quality --profile cpu-fine --psnr-pixels 1024
+    python bench/bench_nerf.py --part quality --clock cpu --threads 1   # on a busy machine
     python bench/bench_nerf.py --device cuda --profile paper --phase-steps 4000
     python bench/bench_nerf.py --part occupancy --threads 1   # seen-space marking
 
@@ -51,6 +52,10 @@ def extra_poses(city, rng: np.random.Generator, n: int = 10) -> np.ndarray:
     yaw = np.arange(n) * 360.0 / n + 15.0
     pitch = -35.0 + rng.uniform(-5.0, 5.0, n)
     return np.stack([np.full(n, x), np.full(n, y), np.full(n, 120.0), yaw, pitch], axis=-1)
+
+
+# what a phase's time budget counts (see --clock)
+CLOCKS = {"wall": time.perf_counter, "cpu": time.process_time}
 
 
 def capture(world, poses: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
@@ -133,8 +138,10 @@ def occupancy(city, images, device: str) -> None:
 
 def quality(city, world, rng, args) -> None:
     cfg = get_profile(args.profile)
+    clock = CLOCKS[args.clock]
     print(f"\n== quality: {city.name} survey, profile {cfg.name}, device {args.device}, "
-          f"budget per phase {args.phase_seconds:.0f} s or {args.phase_steps} steps ==")
+          f"budget per phase {args.phase_seconds:.0f} s ({args.clock} clock) or "
+          f"{args.phase_steps} steps ==")
     nerf = NerfEnsemble(city_scene_box(city), cfg, device=args.device, seed=args.seed,
                         map_name=city.name)
     phases = [("survey", survey(city, rng)), ("+extra views", extra_poses(city, rng))]
@@ -143,7 +150,7 @@ def quality(city, world, rng, args) -> None:
         for rgb, depth, pose in capture(world, poses):
             nerf.observe(rgb, depth, pose)
         probe = [nerf.n_images - 1 - i for i in range(0, 20, 5)]  # 4 of the 20 most recent
-        start, steps, marks = time.perf_counter(), 0, []
+        start, steps, marks = clock(), 0, []
         next_mark = args.phase_seconds / args.marks
         while True:
             chunk = args.chunk_steps if args.phase_steps <= 0 else min(
@@ -152,17 +159,16 @@ def quality(city, world, rng, args) -> None:
                 break
             stats = nerf.train(chunk)
             steps += chunk
-            total_train_s += stats["seconds"]
-            elapsed = time.perf_counter() - start - sum(m[3] for m in marks)
+            elapsed = clock() - start - sum(m[3] for m in marks)
             if args.phase_steps <= 0 and elapsed >= next_mark:
-                t0 = time.perf_counter()
+                t0 = clock()
                 if args.psnr_pixels:  # the metric itself, sampled: as cheap as 4 views
                     p = nerf.psnr(20, pixels=args.psnr_pixels)
                 else:
                     views = [(nerf.buffer.rgb[i].cpu().numpy().reshape(
                         cfg.image_px, cfg.image_px, 3), nerf.buffer.poses[i]) for i in probe]
                     p = nerf.psnr(views)
-                marks.append((elapsed, steps, p, time.perf_counter() - t0))
+                marks.append((elapsed, steps, p, clock() - t0))
                 which = "20 recent, sampled" if args.psnr_pixels else "4 recent"
                 print(f"  {name}: {elapsed:6.1f} s training, {steps:5d} steps, PSNR({which}) "
                       f"{p:5.2f} dB, loss {stats['loss']:.4f} (rgb {stats['rgb_l1']:.4f}, "
@@ -170,13 +176,14 @@ def quality(city, world, rng, args) -> None:
                 next_mark += args.phase_seconds / args.marks
             if args.phase_steps <= 0 and elapsed >= args.phase_seconds:
                 break
-        train_s = time.perf_counter() - start - sum(m[3] for m in marks)
+        train_s = clock() - start - sum(m[3] for m in marks)
+        total_train_s += train_s
         t0 = time.perf_counter()
         p20 = nerf.psnr(20, pixels=args.psnr_pixels or None)
         print(f"phase {name!r}: {nerf.n_images} images, {steps} steps, {train_s:.1f} s "
               f"training -> PSNR on the 20 most recent images {p20:.2f} dB "
               f"(evaluation {time.perf_counter() - t0:.1f} s)")
-    print(f"total training time {total_train_s:.1f} s")
+    print(f"total training time {total_train_s:.1f} s ({args.clock} clock)")
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -194,6 +201,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--throughput-rays", type=int, default=1024,
                     help="rays per member and step for the throughput part")
     ap.add_argument("--phase-seconds", type=float, default=30.0)
+    ap.add_argument("--clock", choices=sorted(CLOCKS), default="wall",
+                    help="what the phase budget counts: wall time, or this process's CPU "
+                         "time (with --threads 1, the wall time of a quiet machine: a budget "
+                         "that holds while other jobs share the cores)")
     ap.add_argument("--phase-steps", type=int, default=0, help="steps per phase (0: time)")
     ap.add_argument("--chunk-steps", type=int, default=25)
     ap.add_argument("--marks", type=int, default=3)

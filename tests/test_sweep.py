@@ -71,12 +71,15 @@ def one_by_one(maps_dir, tmp_path_factory):
 @pytest.fixture(scope="module")
 def local_sweep(maps_dir, tmp_path_factory):
     out = tmp_path_factory.mktemp("sweeps") / "local"
-    executor = LocalExecutor(workers=2)
+    return sweep_and_close(LocalExecutor(workers=2), GRID, out)
+
+
+def sweep_and_close(executor, spec, out: Path):
+    """``run_sweep`` on an executor made for it, closed after (its workers end)."""
     try:
-        result = run_sweep(GRID, out, executor)
+        return run_sweep(spec, out, executor)
     finally:
         executor.close()
-    return result
 
 
 def assert_same_metrics(summaries: dict, expected: dict) -> None:
@@ -233,11 +236,7 @@ def test_interrupted_sweep_resumes_with_only_the_missing_runs(maps_dir, one_by_o
     (out / first.name / "kept").write_text("")  # marks the folder that must be skipped
 
     # a run killed hard has no summary: it must be rerun too
-    executor = LocalExecutor(workers=2)
-    try:
-        result = run_sweep(GRID, out, executor)
-    finally:
-        executor.close()
+    result = sweep_and_close(LocalExecutor(workers=2), GRID, out)
     assert (result.counts.skipped, result.counts.done) == (1, 3)
     assert (out / first.name / "kept").exists()
     assert_same_metrics(result.summaries, one_by_one)
@@ -309,11 +308,7 @@ def test_a_folder_of_another_config_or_a_cut_run_is_replaced_not_mixed(maps_dir,
 
 def test_a_failing_run_is_recorded_and_the_others_finish(maps_dir, one_by_one, tmp_path):
     out = tmp_path / "failing"
-    executor = LocalExecutor(workers=2, runner=failing_for_seed_4)
-    try:
-        result = run_sweep(PAIR, out, executor)
-    finally:
-        executor.close()
+    result = sweep_and_close(LocalExecutor(workers=2, runner=failing_for_seed_4), PAIR, out)
     assert (result.counts.done, result.counts.failed) == (1, 1)
     for name, summary in result.summaries.items():
         if "-s4-" in name:
@@ -330,11 +325,7 @@ def test_a_failing_run_is_recorded_and_the_others_finish(maps_dir, one_by_one, t
 
 def test_a_worker_that_dies_hard_is_recorded_failed_and_the_pool_recovers(maps_dir, tmp_path):
     out = tmp_path / "dying"
-    executor = LocalExecutor(workers=1, runner=dying_for_seed_3)
-    try:
-        result = run_sweep(PAIR, out, executor)
-    finally:
-        executor.close()
+    result = sweep_and_close(LocalExecutor(workers=1, runner=dying_for_seed_3), PAIR, out)
     assert (result.counts.done, result.counts.failed) == (1, 1)
     failed = [s for s in result.summaries.values() if s["status"] == "failed"]
     assert all("BrokenProcessPool" in s["error"] for s in failed)

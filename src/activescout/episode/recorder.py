@@ -75,19 +75,8 @@ class EpisodeRecorder:
         self.log.points("/tracking/visible_cells", step, seen)
         self.log.end_step()
         timings = {**timings, "recording": time.perf_counter() - t0}
-        self.metrics.write(
-            self._row(
-                step,
-                planning_step,
-                pose,
-                true_m,
-                estimates_m,
-                errors_m,
-                detections,
-                seen_fraction,
-                timings,
-            )
-        )
+        self.metrics.write(self._row(step, planning_step, pose, true_m, estimates_m, errors_m,
+                                     detections, seen_fraction, timings))
         self.steps_done = step + 1
 
     def _filters(self, step: int, tracker) -> None:
@@ -108,18 +97,8 @@ class EpisodeRecorder:
             },
         )
 
-    def _row(
-        self,
-        step,
-        planning_step,
-        pose,
-        true_m,
-        estimates_m,
-        errors_m,
-        detections,
-        seen_fraction,
-        timings,
-    ) -> dict:
+    def _row(self, step, planning_step, pose, true_m, estimates_m, errors_m, detections,
+             seen_fraction, timings) -> dict:
         row = {
             "step": step,
             "planning_step": planning_step,
