@@ -232,12 +232,14 @@ def test_interrupted_sweep_resumes_with_only_the_missing_runs(maps_dir, one_by_o
     assert statuses[first.name] == "complete"
     # the run in flight (if the signal found one started) says so; none is left "running"
     assert set(statuses.values()) <= {"complete", "interrupted", "pending"}, statuses
-    assert list(statuses.values()).count("complete") == 1, statuses
-    (out / first.name / "kept").write_text("")  # marks the folder that must be skipped
+    # a tiny run can end in the instant the signal takes to arrive: count, don't assume 1
+    complete = list(statuses.values()).count("complete")
+    assert 1 <= complete < len(statuses), statuses
+    (out / first.name / "kept").write_text("")  # marks a folder that must be skipped
 
     # a run killed hard has no summary: it must be rerun too
     result = sweep_and_close(LocalExecutor(workers=2), GRID, out)
-    assert (result.counts.skipped, result.counts.done) == (1, 3)
+    assert (result.counts.skipped, result.counts.done) == (complete, len(statuses) - complete)
     assert (out / first.name / "kept").exists()
     assert_same_metrics(result.summaries, one_by_one)
     assert json.loads((out / MANIFEST).read_text())["status"] == "complete"
