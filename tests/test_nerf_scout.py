@@ -106,8 +106,9 @@ def test_tiny_nerf_episode_records_the_nerf(tmp_path, small_city, nerf_config):
     psnr = metrics["belief_psnr_db"].dropna()
     assert len(psnr) == nerf_config.planning_steps and (psnr > 10).all()
     assert (tmp_path / "run" / "nerf.pt").exists()
-    config = json.loads((tmp_path / "run" / "config.json").read_text())["config"]
-    assert config["nerf_steps"] == 30
+    recorded = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert recorded["config"]["nerf_steps"] == 30
+    assert recorded["nerf"]["name"] == nerf_config.nerf_profile  # the profile as trained
     # the report draws the paper's Figure 7 for NeRF runs
     from PIL import Image
 

@@ -339,7 +339,7 @@ def test_a_worker_that_dies_hard_is_recorded_failed_and_the_pool_recovers(maps_d
 
 def fake_runner(config: EpisodeConfig, run_dir: Path) -> dict:
     rf.prepare_run_dir(run_dir, force=True)
-    rf.write_json(run_dir / rf.CONFIG, {"config": config.to_dict()})
+    rf.write_json(run_dir / rf.CONFIG, config.identity())
     summary = {"status": "complete", "steps": 1, "te_mean_m": float(config.seed)}
     rf.write_json(run_dir / rf.SUMMARY, summary)
     return summary
@@ -361,10 +361,37 @@ def test_a_nerf_runs_identity_spells_out_the_profiles_steps():
     """`nerf_steps = 0` means the profile's: the hash is of the resolved config (what the
     run's config.json holds), so a profile change is a new run and resume finds it."""
     from activescout.nerf import get_profile
-    from activescout.sweep.grid import config_hash, make_run
+    from activescout.sweep.grid import identity_hash, make_run
 
     implicit = EpisodeConfig(policy="nerf-mi", nerf_profile="tiny")
     explicit = implicit.override(nerf_steps=get_profile("tiny").steps_per_phase)
     assert make_run(implicit).config_hash == make_run(explicit).config_hash
     assert make_run(implicit).config_hash != make_run(implicit.override(nerf_steps=7)).config_hash
-    assert make_run(implicit).config_hash == config_hash(implicit.resolved().to_dict())
+    assert make_run(implicit).config_hash == identity_hash(implicit.identity())
+
+
+def test_a_profile_edited_in_code_is_a_new_run_not_a_resume(monkeypatch, tmp_path):
+    """Same config, same profile name, other profile contents: another hash, and the
+    folder made with the old contents is not taken as complete."""
+    import dataclasses
+
+    from activescout.nerf import config as nerf_config
+    from activescout.sweep.grid import make_run
+
+    config = EpisodeConfig(policy="nerf-mi", nerf_profile="tiny")
+    before = make_run(config)
+    run_dir = tmp_path / before.name
+    run_dir.mkdir()
+    rf.write_json(run_dir / rf.CONFIG, config.identity())
+    rf.write_json(run_dir / rf.SUMMARY, {"status": "complete"})
+    assert is_complete(run_dir, before.config_hash)
+    assert config.identity()["nerf"] == nerf_config.get_profile("tiny").to_dict()
+
+    tiny = nerf_config.PROFILES["tiny"]
+    edited = dataclasses.replace(tiny, trainer=dataclasses.replace(tiny.trainer, lr=0.5))
+    monkeypatch.setitem(nerf_config.PROFILES, "tiny", edited)
+    after = make_run(config)
+    assert after.config_hash != before.config_hash
+    assert not is_complete(run_dir, after.config_hash)
+    # a ground-truth scout has no profile: its identity is the config alone
+    assert "nerf" not in EpisodeConfig(policy="gt-mi").identity()

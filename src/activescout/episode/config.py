@@ -149,6 +149,18 @@ class EpisodeConfig:
         return self.override(nerf_steps=self.nerf_steps or steps,
                              pretrain_nerf_steps=pretrain_steps)
 
+    def identity(self) -> dict:
+        """What makes two runs the same run, as the run's config.json holds it: the
+        resolved config, and for a NeRF scout the contents of its profile under ``"nerf"``
+        (a profile edited in code is a new run, never a reuse of folders trained with the
+        old one)."""
+        identity = {"config": self.resolved().to_dict()}
+        if self.uses_nerf:
+            from activescout.nerf.config import get_profile
+
+            identity["nerf"] = get_profile(self.nerf_profile).to_dict()
+        return identity
+
     @property
     def pretrain_config(self) -> EpisodeConfig | None:
         """The offline variant's pretraining flight: MI flight over the NeRF, with a seed

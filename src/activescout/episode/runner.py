@@ -124,7 +124,7 @@ def _belief(config: EpisodeConfig, city: CityMap):
 
 def _resolved_config(config: EpisodeConfig) -> dict:
     return {
-        "config": config.resolved().to_dict(),
+        **config.identity(),
         "depth": {"kind": DEPTH_KIND, "sky_m": SKY_DEPTH_M},
         "versions": rf.package_versions(),
     }

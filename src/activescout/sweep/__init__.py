@@ -27,7 +27,7 @@ from activescout.sweep.executors import (
 from activescout.sweep.grid import (
     RunSpec,
     SweepSpec,
-    config_hash,
+    identity_hash,
     load_sweep_file,
     make_run,
     parse_list,
@@ -47,7 +47,7 @@ __all__ = [
     "SweepCounts",
     "SweepResult",
     "SweepSpec",
-    "config_hash",
+    "identity_hash",
     "execute",
     "is_complete",
     "load_sweep_file",

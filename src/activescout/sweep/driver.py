@@ -24,7 +24,7 @@ from pathlib import Path
 
 from activescout.recording import run_folder as rf
 from activescout.sweep.executors import Executor
-from activescout.sweep.grid import RunSpec, SweepSpec, config_hash
+from activescout.sweep.grid import RunSpec, SweepSpec, identity_hash, recorded_identity
 from activescout.sweep.worker import RunJob, record_outcome
 
 MANIFEST = "sweep.json"
@@ -68,10 +68,10 @@ def is_complete(run_dir: Path, expected_hash: str) -> bool:
     """The run folder holds a complete run of exactly this config."""
     try:
         summary = json.loads((run_dir / rf.SUMMARY).read_text())
-        config = json.loads((run_dir / rf.CONFIG).read_text())["config"]
-    except (OSError, ValueError, KeyError, TypeError):
+        identity = recorded_identity(json.loads((run_dir / rf.CONFIG).read_text()))
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
         return False
-    return summary.get("status") == "complete" and config_hash(config) == expected_hash
+    return summary.get("status") == "complete" and identity_hash(identity) == expected_hash
 
 
 def run_sweep(

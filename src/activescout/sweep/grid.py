@@ -93,17 +93,23 @@ class SweepSpec:
 
 
 def make_run(config: EpisodeConfig, varied: dict | None = None) -> RunSpec:
-    digest = config_hash(config.resolved().to_dict())  # as the run's config.json has it
+    digest = identity_hash(config.identity())  # as the run's config.json has it
     parts = [config.map, config.policy, config.target_policy, f"s{config.seed}"]
     parts += [f"{_short(k)}{_value_text(v)}" for k, v in (varied or {}).items()]
     return RunSpec(name="-".join(parts + [digest]), config_hash=digest, config=config)
 
 
-def config_hash(config_dict: dict) -> str:
-    """Short hash of a fully resolved config (every field, defaults included), so that
-    two configs never share a run folder; stable across processes and machines."""
-    text = json.dumps(config_dict, sort_keys=True, separators=(",", ":"))
+def identity_hash(identity: dict) -> str:
+    """Short hash of a run's identity (`EpisodeConfig.identity`: the fully resolved
+    config, every field, defaults included, and a NeRF scout's profile), so that two
+    different runs never share a folder; stable across processes and machines."""
+    text = json.dumps(identity, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:HASH_CHARS]
+
+
+def recorded_identity(config_json: dict) -> dict:
+    """The identity a run's config.json records (see `EpisodeConfig.identity`)."""
+    return {key: config_json[key] for key in ("config", "nerf") if key in config_json}
 
 
 def parse_list(text: str | None, what: str, kind: type = str) -> tuple | None:
