@@ -25,7 +25,7 @@ from pathlib import Path
 from activescout.recording import run_folder as rf
 from activescout.sweep.executors import Executor
 from activescout.sweep.grid import RunSpec, SweepSpec, identity_hash, recorded_identity
-from activescout.sweep.worker import RunJob, record_outcome
+from activescout.sweep.worker import RunJob, record_outcome, summary_labels
 
 MANIFEST = "sweep.json"
 REPORT_DIR = "report"
@@ -191,7 +191,8 @@ def _settle_unrecorded(result: SweepResult, manifest: _Manifest,
     for run in result.runs:
         if manifest.data["runs"][run.name]["status"] != "running" or run.name in still_running:
             continue
-        summary = record_outcome(result.out_dir / run.name, _identity(run), "interrupted")
+        summary = record_outcome(result.out_dir / run.name, summary_labels(run.to_dict()),
+                                 "interrupted")
         _count(result.counts, summary.get("status"))
         result.summaries[run.name] = manifest.finish(run.name, summary)
 
@@ -208,16 +209,11 @@ def _count(counts: SweepCounts, status: str | None) -> None:
 def _failed_in_parent(run_dir: Path, run: RunSpec, exc: BaseException, why: str = "") -> dict:
     """The worker could not say what happened (it died, or Ray cancelled the task)."""
     cancelled = "Cancel" in type(exc).__name__ or isinstance(exc, KeyboardInterrupt)
-    identity = _identity(run)
+    labels = summary_labels(run.to_dict())
     if cancelled:
-        return record_outcome(run_dir, identity, "interrupted")
+        return record_outcome(run_dir, labels, "interrupted")
     error = f"{type(exc).__name__}: {exc}" + (f" ({why})" if why else "")
-    return record_outcome(run_dir, identity, "failed", error)
-
-
-def _identity(run: RunSpec) -> dict:
-    return {k: v for k, v in run.to_dict().items()
-            if k in ("map", "policy", "target_policy", "seed")}
+    return record_outcome(run_dir, labels, "failed", error)
 
 
 def _read_summary(run_dir: Path) -> dict:

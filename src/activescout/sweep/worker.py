@@ -91,18 +91,22 @@ def set_torch_threads(threads: int) -> None:
 
 
 def _recorded(job: RunJob, run_dir: Path, status: str, error: str = "") -> dict:
-    identity = {k: job.config[k] for k in ("map", "policy", "target_policy", "seed")}
-    return record_outcome(run_dir, identity, status, error)
+    return record_outcome(run_dir, summary_labels(job.config), status, error)
 
 
-def record_outcome(run_dir: Path, identity: dict, status: str, error: str = "") -> dict:
+def summary_labels(config: dict) -> dict:
+    """What a summary written without the runner says the run was."""
+    return {k: config[k] for k in ("map", "policy", "target_policy", "seed")}
+
+
+def record_outcome(run_dir: Path, labels: dict, status: str, error: str = "") -> dict:
     """Write ``status`` into the run's summary: the runner's own (steps, TE so far) when
-    it got as far as writing one, else a new one from ``identity`` (map, policy, ...)."""
+    it got as far as writing one, else a new one from ``labels`` (map, policy, ...)."""
     path = run_dir / rf.SUMMARY
     try:
         summary = json.loads(path.read_text())
     except (OSError, ValueError):
-        summary = {"steps": 0, "wall_s": 0.0, **identity}
+        summary = {"steps": 0, "wall_s": 0.0, **labels}
     if summary.get("status") == "complete":
         return summary  # the run got to its end before the stop or the crash: it stands
     summary["status"] = status
