@@ -160,7 +160,7 @@ def test_offline_variant_starts_from_the_pretraining_flights_nerf(tmp_path, smal
     assert seen_steps[-1] == (grand, grand) and all(t == grand for _, t in seen_steps)
     assert find_runs([tmp_path]) == [run.resolve()]  # the pretraining is not a run
     saved = json.loads((run / "config.json").read_text())["config"]
-    assert saved["pretrain_nerf_steps"] == 20 and method_label(saved) == "nerf-mi:offline"
+    assert saved["pretrain_nerf_steps"] == 20 and method_label(saved) == "nerf-mi:offline (tiny)"
 
 
 def test_pretraining_needs_a_nerf_policy(tiny_config):

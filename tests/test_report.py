@@ -170,6 +170,16 @@ def test_method_labels():
     assert method_label({"policy": "nerf-mi", "nerf_steps": 2000}) == "nerf-mi:2k"
     assert method_label({"policy": "nerf-mi", "nerf_steps": 4000}) == "nerf-mi:4k"
     assert method_label({"policy": "nerf-mi", "pretrain_steps": 40}) == "nerf-mi:offline"
+    # two profiles never share a row; the default one goes unnamed
+    assert method_label({"policy": "nerf-mi", "nerf_steps": 100,
+                         "nerf_profile": "cpu-fast"}) == "nerf-mi:0.1k"
+    assert method_label({"policy": "nerf-mi", "nerf_steps": 100,
+                         "nerf_profile": "cpu-fine"}) == "nerf-mi:0.1k (cpu-fine)"
+    assert method_label({"policy": "nerf-map", "nerf_steps": 4000,
+                         "nerf_profile": "paper"}) == "nerf-map:4k (paper)"
+    # the paper's NeRF rows sit next to runs of our `paper` profile
+    methods = set(paper_table()["method"])
+    assert {"nerf-mi:4k (paper)", "nerf-mi:2k (paper)", "nerf-mi:offline (paper)"} <= methods
 
 
 def _archetypes(rrd: Path) -> tuple[set[str], set[str]]:

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from activescout.episode.config import EpisodeConfig
 from activescout.errors import UserError
 from activescout.recording import run_folder as rf
 from activescout.recording.metrics import tracking_error_summary
@@ -104,19 +105,26 @@ class Run:
         return self.config.get(name, "?")
 
 
+DEFAULT_NERF_PROFILE = EpisodeConfig.nerf_profile
+
+
 def method_label(config: dict) -> str:
     """The method a run used, as the table names it: the scout policy, plus the NeRF
     variant when the config names one (``nerf_steps`` training steps per phase,
-    ``pretrain_steps`` > 0 for the offline-pretrained NeRF): e.g. ``nerf-mi:2k``."""
+    ``pretrain_steps`` > 0 for the offline-pretrained NeRF) and the NeRF profile when it
+    is not the default one, so runs of two profiles never share a row: e.g.
+    ``nerf-mi:0.1k`` (cpu-fast), ``nerf-mi:0.1k (cpu-fine)``, ``nerf-mi:4k (paper)``."""
     policy = str(config.get("policy", "?"))
     if not policy.startswith("nerf"):
         return policy
-    if config.get("pretrain_steps"):
-        return f"{policy}:offline"
+    label = policy
     steps = config.get("nerf_steps")
-    if isinstance(steps, int | float) and steps > 0:
-        return f"{policy}:{steps / 1000:g}k"
-    return policy
+    if config.get("pretrain_steps"):
+        label = f"{policy}:offline"
+    elif isinstance(steps, int | float) and steps > 0:
+        label = f"{policy}:{steps / 1000:g}k"
+    profile = config.get("nerf_profile", DEFAULT_NERF_PROFILE)
+    return label if profile == DEFAULT_NERF_PROFILE else f"{label} ({profile})"
 
 
 def find_runs(paths: list[Path]) -> list[Path]:
