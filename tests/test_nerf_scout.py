@@ -109,6 +109,10 @@ def test_tiny_nerf_episode_records_the_nerf(tmp_path, small_city, nerf_config):
     recorded = json.loads((tmp_path / "run" / "config.json").read_text())
     assert recorded["config"]["nerf_steps"] == 30
     assert recorded["nerf"]["name"] == nerf_config.nerf_profile  # the profile as trained
+    from activescout.sweep import is_complete
+    from activescout.sweep.grid import make_run
+
+    assert is_complete(tmp_path / "run", make_run(nerf_config).config_hash)  # a sweep skips it
     # the report draws the paper's Figure 7 for NeRF runs
     from PIL import Image
 
