@@ -111,6 +111,25 @@ def test_cut_off_run_is_reported_up_to_its_last_complete_step(sweep, tmp_path):
     assert (tmp_path / "out" / "runs" / "crashed" / "tracking_error.png").exists()
 
 
+def test_a_run_with_no_complete_step_counts_as_no_seed(sweep, tmp_path):
+    """A run still in its first steps (or in an offline run's pretraining flight): its
+    metrics.csv holds the header only. It is listed, warned about, and no seed of the
+    table's row (which would otherwise count it and get a NaN spread)."""
+    runs = tmp_path / "runs"
+    shutil.copytree(sweep / "gt-mi" / "s1", runs / "s1")
+    started = runs / "s2"
+    shutil.copytree(sweep / "gt-mi" / "s2", started)
+    (started / "summary.json").unlink()
+    header = (started / "metrics.csv").read_bytes().splitlines(keepends=True)[0]
+    (started / "metrics.csv").write_bytes(header)
+    result = write_report([runs], tmp_path / "out", plots_per_run=False)
+    assert len(result.per_run) == 2
+    row = result.table.set_index("method").loc["gt-mi"]
+    assert row["seeds"] == 1 and not pd.isna(row["te_mean_std_m"])
+    assert row["te_mean_m"] == pytest.approx(load_run(runs / "s1").tracking_error()["te_mean_m"])
+    assert any("s2: no complete step yet" in w for w in result.warnings)
+
+
 def test_folder_without_runs_is_a_clear_error(tmp_path):
     with pytest.raises(UserError, match="no runs found"):
         load_runs([tmp_path])

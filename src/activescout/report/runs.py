@@ -162,7 +162,10 @@ def load_run(path: Path) -> Run:
     planning = read_table(path / rf.PLANNING)[0] if (path / rf.PLANNING).exists() else None
     if cut:
         warnings.append(f"{path.name}: metrics.csv ends in a partial line (dropped)")
-    if summary is None:
+    if metrics.empty:
+        warnings.append(f"{path.name}: no complete step yet (a run in progress or killed "
+                        f"before its first step); left out of the table")
+    elif summary is None:
         warnings.append(
             f"{path.name}: no summary.json (the run was killed?); "
             f"reported up to its last complete step ({len(metrics)} steps)"

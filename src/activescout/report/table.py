@@ -48,7 +48,9 @@ def runs_table(runs: list[Run]) -> pd.DataFrame:
 
 
 def tracking_table(per_run: pd.DataFrame) -> pd.DataFrame:
-    """Table II: mean and std over seeds of each TE measure, per (map, method, targets)."""
+    """Table II: mean and std over seeds of each TE measure, per (map, method, targets).
+    A run with no complete step has no TE and counts as no seed."""
+    per_run = per_run[per_run["te_mean_m"].notna()] if "te_mean_m" in per_run else per_run
     if per_run.empty:
         return pd.DataFrame(columns=[*KEYS, "seeds"])
     grouped = per_run.groupby(KEYS, sort=True)
