@@ -111,19 +111,22 @@ def test_cut_off_run_is_reported_up_to_its_last_complete_step(sweep, tmp_path):
     assert (tmp_path / "out" / "runs" / "crashed" / "tracking_error.png").exists()
 
 
-def test_a_run_with_no_complete_step_counts_as_no_seed(sweep, tmp_path):
-    """A run still in its first steps (or in an offline run's pretraining flight): its
-    metrics.csv holds the header only. It is listed, warned about, and no seed of the
-    table's row (which would otherwise count it and get a NaN spread)."""
+@pytest.mark.parametrize("written", ["nothing", "header"])
+def test_a_run_with_no_complete_step_counts_as_no_seed(sweep, tmp_path, small_city, written):
+    """A run before its first step (or in an offline run's pretraining flight): its
+    metrics.csv is empty or holds the header only. It is listed, warned about, drawn
+    nowhere, and no seed of the table's row (which would count it with a NaN spread)."""
     runs = tmp_path / "runs"
     shutil.copytree(sweep / "gt-mi" / "s1", runs / "s1")
     started = runs / "s2"
     shutil.copytree(sweep / "gt-mi" / "s2", started)
     (started / "summary.json").unlink()
     header = (started / "metrics.csv").read_bytes().splitlines(keepends=True)[0]
-    (started / "metrics.csv").write_bytes(header)
-    result = write_report([runs], tmp_path / "out", plots_per_run=False)
+    (started / "metrics.csv").write_bytes(header if written == "header" else b"")
+    result = write_report([runs], tmp_path / "out", city_loader=lambda name: small_city)
     assert len(result.per_run) == 2
+    assert (tmp_path / "out" / "runs" / "s1" / "tracking_error.png").exists()
+    assert not (tmp_path / "out" / "runs" / "s2").exists()
     row = result.table.set_index("method").loc["gt-mi"]
     assert row["seeds"] == 1 and not pd.isna(row["te_mean_std_m"])
     assert row["te_mean_m"] == pytest.approx(load_run(runs / "s1").tracking_error()["te_mean_m"])

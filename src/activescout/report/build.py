@@ -86,7 +86,8 @@ _CITIES: dict[str, object] = {}  # the maps, inherited by forked workers (not pi
 def _all_run_figures(runs: list[Run], root: Path, cities: dict, jobs: int) -> list[Path]:
     global _CITIES
     _CITIES = cities
-    tasks = [(run, root / _unique_name(run, runs)) for run in runs]
+    # a run with no complete step has nothing to draw (its warning says so)
+    tasks = [(run, root / _unique_name(run, runs)) for run in runs if run.steps]
     if jobs <= 1 or len(tasks) <= 1:
         return [f for task in tasks for f in _run_figures(task)]
     import multiprocessing
