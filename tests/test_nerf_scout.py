@@ -119,6 +119,7 @@ def test_tiny_nerf_episode_records_the_nerf(tmp_path, small_city, nerf_config):
     from activescout.report.build import write_report
 
     report = write_report([tmp_path / "run"], tmp_path / "report", city_loader=lambda _: small_city)
+    assert report.per_run["psnr_mean_db"].tolist() == pytest.approx([psnr.mean()])
     for png in ("psnr.png", "runs/run/psnr.png"):
         assert (tmp_path / "report" / png) in report.files
         assert Image.open(tmp_path / "report" / png).size[0] > 300

@@ -91,6 +91,13 @@ class Run:
             return {"te_mean_m": np.nan, "te_min_m": np.nan, "te_max_m": np.nan}
         return tracking_error_summary(self.errors_m())
 
+    def psnr_mean_db(self) -> float:
+        """PSNR on the 20 most recent images, averaged over the phases that scored it
+        (the paper's Figure 7 metric as one number per run); NaN without a NeRF."""
+        if "belief_psnr_db" not in self.psnr_columns():
+            return np.nan
+        return float(self.metrics["belief_psnr_db"].mean())
+
     def psnr_columns(self) -> list[str]:
         """``belief_psnr*`` columns with at least one value: present for NeRF runs."""
         return [

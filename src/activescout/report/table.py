@@ -38,6 +38,7 @@ def runs_table(runs: list[Run]) -> pd.DataFrame:
                 "planned_steps": (run.summary or {}).get("planned_steps", np.nan),
                 "targets": run.n_targets,
                 **run.tracking_error(),
+                "psnr_mean_db": run.psnr_mean_db(),
                 "all_found_step_20m": (
                     all_found_step(run.errors_m()) if run.steps and run.n_targets else None
                 ),
