@@ -329,6 +329,31 @@ def test_occupancy_density_refresh_reaches_cells_seen_after_the_last_refresh():
     assert int((grid.ema > 0).sum()) == 3  # only seen cells are refreshed
 
 
+def test_occupancy_refresh_keeps_the_largest_of_a_cells_samples():
+    """Cells are drawn with replacement: a cell drawn twice keeps its larger density,
+    whatever order the writes land in (an indexed assignment kept the last write, which
+    made runs depend on the thread count)."""
+    from activescout.nerf.occupancy import OccupancyGrid
+
+    grid = OccupancyGrid(np.zeros(3), np.full(3, 10.0), 1.0, 2, 0.01, 0.9,
+                         torch.device("cpu"))
+    grid.mark(torch.rand(200, 3, generator=torch.Generator().manual_seed(1)) * 10,
+              torch.empty(0, 3))
+    seen = torch.nonzero(grid.seen).squeeze(1)
+    calls = []
+
+    def jitter_density(points):  # the x jitter inside the cell, distinct per sample
+        calls.append(points)
+        return points[:, 0] - points[:, 0].floor()
+
+    grid.update(jitter_density, len(seen) // 2, torch.Generator().manual_seed(0))
+    flat, _ = grid.cell_index(calls[0])
+    assert len(flat.unique()) < len(flat)  # some cell was drawn more than once
+    expected = torch.zeros_like(grid.ema).scatter_reduce_(0, flat, jitter_density(calls[0]),
+                                                          reduce="amax")
+    assert torch.equal(grid.ema, expected)
+
+
 def test_lazy_table_adam_trains_to_the_same_bar(scene):
     """The tiny profile with cpu-fine's optimiser (sparse table gradients, lazy Adam)."""
     cfg = get_profile("tiny")

@@ -125,6 +125,25 @@ def test_tiny_nerf_episode_records_the_nerf(tmp_path, small_city, nerf_config):
         assert Image.open(tmp_path / "report" / png).size[0] > 300
 
 
+def test_a_nerf_episode_is_the_same_on_one_thread_and_two(tmp_path, small_city, nerf_config):
+    """Same seed and config, same run, whatever the thread count (the occupancy refresh
+    once depended on the order its threads wrote a cell drawn twice)."""
+    before = torch.get_num_threads()
+    tables = []
+    try:
+        for threads in (1, 2):
+            torch.set_num_threads(threads)
+            run = tmp_path / f"threads{threads}"
+            run_episode(nerf_config.override(planning_steps=1), run, city=small_city)
+            # every column but the timings
+            tables.append([pd.read_csv(run / name).filter(regex=r"^(?!time_|belief_.*_s$)")
+                           for name in ("metrics.csv", "planning.csv")])
+    finally:
+        torch.set_num_threads(before)
+    for one, two in zip(*tables, strict=True):
+        pd.testing.assert_frame_equal(one, two, check_exact=True)
+
+
 def test_cuda_without_gpu_fails_cleanly(tmp_path, small_city, nerf_config):
     if torch.cuda.is_available():
         pytest.skip("a GPU is present")

@@ -134,8 +134,11 @@ class OccupancyGrid:
         jitter = torch.rand(ijk.shape, generator=generator).to(self.device)
         points = self.lo + (ijk + jitter) * self.cell
         sigma = density_fn(points)
-        old = self.ema[candidates]
-        self.ema[candidates] = torch.maximum(old * self.decay, sigma)
+        # cells are drawn with replacement, so one cell can get several (jittered)
+        # samples: an indexed assignment would keep whichever write lands last, which
+        # depends on the thread count; a scatter max keeps the largest, whatever the order
+        self.ema[candidates] = self.ema[candidates] * self.decay  # duplicates write alike
+        self.ema.scatter_reduce_(0, candidates, sigma, reduce="amax")
         self._stale = True
 
     def state_dict(self) -> dict:
