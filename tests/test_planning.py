@@ -234,6 +234,35 @@ def test_hover_and_bad_goal(wall_city):
         plan_trajectory(pose, pose, wall_city, n_steps=5, turn_steps=5)
 
 
+class CautiousFreeSpace:
+    """The wall city as a NeRF belief sees it: space within ``band_m`` of a wall is not
+    free (the belief's surfaces are dilated by a cell)."""
+
+    def __init__(self, city, band_m: float) -> None:
+        self.city, self.band_m = city, band_m
+
+    def is_free(self, points_m):
+        from activescout.planning.trajectory import free_with_clearance
+
+        return free_with_clearance(self.city, points_m, self.band_m)
+
+
+def test_a_start_the_belief_calls_occupied_is_left_not_hovered_at(wall_city):
+    """A scout 3 m from a wall, inside the belief's 6 m band: it used to hover there for
+    good ("no free path"); it now leaves straight to the nearest free point and flies on."""
+    belief = CautiousFreeSpace(wall_city, band_m=6.0)
+    start, goal = np.array([-23.0, 0, 60, 0, -30.0]), np.array([-100.0, 50, 60, 90, -45.0])
+    assert wall_city.is_free(start[None, :3])[0] and not belief.is_free(start[None, :3])[0]
+    traj = plan_trajectory(start, goal, belief, n_steps=30, turn_steps=10)
+    assert traj.method != "hover"
+    assert any("leaving straight to the free point" in w for w in traj.warnings)
+    np.testing.assert_allclose(traj.poses[19, :3], goal[:3])
+    assert wall_city.is_free(traj.poses[:, :3]).all()  # never into the real wall
+    escape = traj.path_m[1]
+    assert belief.is_free(escape[None])[0] and escape[0] < -26.0  # away from the wall
+    assert np.linalg.norm(escape - start[:3]) <= 8.0
+
+
 def test_free_path_is_free(wall_city):
     path = free_path(np.array([-100.0, 0, 60]), np.array([100.0, 10, 40]), wall_city)
     assert path is not None and len(path) >= 3

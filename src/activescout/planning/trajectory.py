@@ -91,10 +91,10 @@ def plan_trajectory(
         warnings.append(f"goal {np.round(goal, 1).tolist()} is not in free space; hovering")
         goal = start
         goal_pose = np.r_[start, goal_pose[3:]]
-    if not free_space.is_free(start[None])[0]:
-        warnings.append(f"start {np.round(start, 1).tolist()} is not in free space")
-
-    path = free_path(start, goal, free_space, clearance_m, max_lattice_nodes)
+    if free_space.is_free(start[None])[0]:
+        path = free_path(start, goal, free_space, clearance_m, max_lattice_nodes)
+    else:
+        path = _escape_path(start, goal, free_space, clearance_m, max_lattice_nodes, warnings)
     if path is None:
         warnings.append("no free path from start to goal; hovering at the start")
         path, goal_pose = start[None], np.r_[start, goal_pose[3:]]
@@ -144,6 +144,47 @@ def free_path(start_m: np.ndarray, goal_m: np.ndarray, free_space: FreeSpace,
             return _shortcut(path, free_space, clearance_m)
         margin_m *= 2.0
     return None
+
+
+def _escape_path(start_m: np.ndarray, goal_m: np.ndarray, free_space: FreeSpace,
+                 clearance_m: float, max_nodes: int, warnings: list[str],
+                 tries: int = 4) -> np.ndarray | None:
+    """A path from a start the free space calls occupied: straight out to a nearby free
+    point, then :func:`free_path` on. The scout is physically there (the simulator keeps
+    it out of buildings), so its belief is wrong or, next to a wall, too cautious; a
+    planner that refused to leave would hover there for the rest of the episode. The
+    escape points are tried nearest first (of those equally near, nearest the goal)."""
+    where = np.round(start_m, 1).tolist()
+    for escape in escape_points(start_m, goal_m, free_space)[:tries]:
+        rest = free_path(escape, goal_m, free_space, clearance_m, max_nodes)
+        if rest is not None:
+            warnings.append(f"start {where} is not in free space; leaving straight to the "
+                            f"free point {np.round(escape, 1).tolist()} "
+                            f"({np.linalg.norm(escape - start_m):.0f} m away)")
+            return np.vstack([start_m, rest])
+    warnings.append(f"start {where} is not in free space and no free point near it "
+                    "leads to the goal")
+    return None
+
+
+def escape_points(start_m: np.ndarray, goal_m: np.ndarray, free_space: FreeSpace,
+                  max_radius_m: float = 32.0, step_m: float = 2.0,
+                  directions: int = 64) -> np.ndarray:
+    """(k, 3) free points on spheres of growing radius around ``start_m`` (every
+    ``step_m`` up to ``max_radius_m``, ``directions`` points each), nearest first and,
+    at one radius, nearest ``goal_m`` first."""
+    i = np.arange(directions) + 0.5
+    polar = np.arccos(1.0 - 2.0 * i / directions)  # a Fibonacci sphere: even coverage
+    azimuth = np.pi * (1.0 + 5.0**0.5) * i
+    unit = np.column_stack([np.sin(polar) * np.cos(azimuth), np.sin(polar) * np.sin(azimuth),
+                            np.cos(polar)])
+    radii = np.arange(step_m, max_radius_m + 1e-9, step_m)
+    points = (start_m + radii[:, None, None] * unit[None]).reshape(-1, 3)
+    free = np.asarray(free_space.is_free(points), dtype=bool)
+    radius = np.repeat(radii, directions)[free]
+    points = points[free]
+    order = np.lexsort((np.linalg.norm(points - goal_m, axis=1), radius))
+    return points[order]
 
 
 def segments_free(free_space: FreeSpace, a_m: np.ndarray, b_m: np.ndarray,
