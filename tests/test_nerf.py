@@ -238,6 +238,45 @@ def test_nan_gradient_with_finite_loss_is_reported_and_model_unchanged(scene):
     nerf.train(1)  # and training goes on once the gradients are finite again
 
 
+@pytest.fixture
+def two_threads():
+    torch.set_num_threads(2)
+    yield
+    torch.set_num_threads(1)
+
+
+def test_members_trained_on_two_threads_at_once_give_the_one_thread_model(scene, two_threads):
+    """With two torch threads each member's pass runs on its own thread; the model and its
+    renders are bit for bit those of one thread, member after member."""
+    city, _, poses, images = scene
+    models = []
+    for threads in (1, 2):
+        torch.set_num_threads(threads)
+        nerf = _small(city)
+        for (rgb, depth), pose in zip(images[:4], poses[:4], strict=True):
+            nerf.observe(rgb, depth, pose)
+        nerf.train(12)
+        models.append(nerf)
+    one, two = models
+    assert one.trainer.members._pool is None and two.trainer.members._pool is not None
+    state_one, state_two = one.fields.state_dict(), two.fields.state_dict()
+    assert all(torch.equal(state_one[k], state_two[k]) for k in state_one)
+    assert torch.equal(one.occupancy.ema, two.occupancy.ema)
+    torch.set_num_threads(1)
+    view_one = one.render(poses[5], Intrinsics(16, 16))
+    torch.set_num_threads(2)
+    view_two = two.render(poses[5], Intrinsics(16, 16))
+    assert all(np.array_equal(view_one[k], view_two[k]) for k in view_one)
+
+
+def test_a_nan_gradient_is_refused_on_two_threads_too(scene, two_threads):
+    nerf = _trained_on_one_image(scene)
+    hook = nerf.fields[1].encoding.plane_table.register_hook(
+        lambda g: g.index_fill(0, torch.tensor([7]), float("nan")))
+    _assert_step_refused(nerf, "non-finite gradients")
+    hook.remove()
+
+
 @pytest.mark.skipif(torch.cuda.is_available(), reason="a GPU is present")
 def test_cuda_without_gpu_is_a_clear_error():
     with pytest.raises(UserError, match="no GPU"):

@@ -276,6 +276,8 @@ class NerfEnsemble:
         swc2 = torch.zeros(k, r, 3, device=o.device)
         swt = torch.zeros(k, r, device=o.device, dtype=torch.float64)
         swt2 = torch.zeros(k, r, device=o.device, dtype=torch.float64)
+        # per member, views of its rows of the sums: members are composited at once
+        sums = [(trans[m], sw[m], swc[m], swc2[m], swt[m], swt2[m]) for m in range(k)]
         active = torch.nonzero(t_near < t_far).squeeze(1)
         start = t_near.clone()
         for _ in range(MAX_PASSES):
@@ -298,21 +300,10 @@ class NerfEnsemble:
                 t_mid = 0.5 * (lo + hi)
                 pts = (o[ray, None] + t_mid[..., None] * d[ray, None])[ok]
                 delta_m = (hi - lo) * dn[ray, None]
-                for m, field in enumerate(self.fields):
-                    sigma = torch.zeros(ok.shape, device=o.device)
-                    rgb = torch.zeros(*ok.shape, 3, device=o.device)
-                    s_, c_ = field(pts)
-                    sigma[ok], rgb[ok] = s_, c_
-                    tau = sigma * delta_m
-                    before = torch.cumsum(tau, dim=1) - tau
-                    wts = trans[m, ray, None] * torch.exp(-before) * (1 - torch.exp(-tau))
-                    sw[m, ray] += wts.sum(1)
-                    swc[m, ray] += (wts[..., None] * rgb).sum(1)
-                    swc2[m, ray] += (wts[..., None] * rgb**2).sum(1)
-                    wt64, tm64 = wts.double(), t_mid.double()
-                    swt[m, ray] += (wt64 * tm64).sum(1)
-                    swt2[m, ray] += (wt64 * tm64**2).sum(1)
-                    trans[m, ray] *= torch.exp(-tau.sum(1))
+                piece = (ray, pts, ok, delta_m, t_mid)
+                self.trainer.members.map(_composite_member, (
+                    (field, piece, member_sums)
+                    for field, member_sums in zip(self.fields, sums, strict=True)))
             # rays whose piece lists were full march on from where they stopped
             start[active] = resume
             alive = (resume < t_far[active]) & (
@@ -502,6 +493,26 @@ class NerfEnsemble:
             buf.weights[:, : b["n"]] = b["weights"]
         buf.depth_sum_m, buf.depth_count = b["depth_sum_m"], b["depth_count"]
         self.buffer = buf
+
+
+def _composite_member(field: Field, piece: tuple, sums: tuple) -> None:
+    """Add one member's colour, depth and their second moments over a group of pieces of
+    the rays ``ray`` to its sums, and spend its transmittance."""
+    ray, pts, ok, delta_m, t_mid = piece
+    trans, sw, swc, swc2, swt, swt2 = sums
+    sigma = torch.zeros(ok.shape, device=pts.device)
+    rgb = torch.zeros(*ok.shape, 3, device=pts.device)
+    sigma[ok], rgb[ok] = field(pts)
+    tau = sigma * delta_m
+    before = torch.cumsum(tau, dim=1) - tau
+    wts = trans[ray, None] * torch.exp(-before) * (1 - torch.exp(-tau))
+    sw[ray] += wts.sum(1)
+    swc[ray] += (wts[..., None] * rgb).sum(1)
+    swc2[ray] += (wts[..., None] * rgb**2).sum(1)
+    wt64, tm64 = wts.double(), t_mid.double()
+    swt[ray] += (wt64 * tm64).sum(1)
+    swt2[ray] += (wt64 * tm64**2).sum(1)
+    trans[ray] *= torch.exp(-tau.sum(1))
 
 
 def psnr_db(pred: np.ndarray, true: np.ndarray) -> float:

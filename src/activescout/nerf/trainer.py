@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import math
 import time
+from collections.abc import Callable, Iterable
+from concurrent.futures import ThreadPoolExecutor
 
 import torch
 from torch import nn
@@ -28,6 +31,52 @@ def grads_finite(params: list[torch.Tensor]) -> bool:
     return bool(torch.isfinite(torch.stack(sums).sum())) if sums else True
 
 
+class MemberThreads:
+    """Runs one call per ensemble member, each on its own CPU thread when torch has threads
+    to spare (members share no parameters, so their passes are independent): on this
+    2-core machine two single-threaded passes at once beat one pass on two threads, whose
+    small kernels spend their time in OpenMP barriers. Every random draw is made before,
+    in member order, and a kernel's result does not depend on its thread count, so the
+    results are the same as in order on one thread. ``enabled = False`` runs them in turn
+    (bench/bench_nerf.py compares the two)."""
+
+    def __init__(self, device: torch.device) -> None:
+        self.device = device
+        self.enabled = True
+        self._pool: ThreadPoolExecutor | None = None
+        self._shape: tuple[int, int] = (0, 0)
+
+    def map(self, fn: Callable, items: Iterable[tuple], **kwargs) -> list:
+        items = list(items)
+        workers = min(len(items), torch.get_num_threads())
+        if workers <= 1 or not self.enabled or self.device.type != "cpu":
+            return [fn(*item, **kwargs) for item in items]
+        pool = self._pool_for(workers, max(1, torch.get_num_threads() // workers))
+        grad = torch.is_grad_enabled()  # thread-local: the workers take the caller's
+        futures = [pool.submit(_with_grad_mode, grad, fn, item, kwargs) for item in items]
+        return [f.result() for f in futures]
+
+    def _pool_for(self, workers: int, threads_each: int) -> ThreadPoolExecutor:
+        if self._pool is None or self._shape != (workers, threads_each):
+            if self._pool is not None:
+                self._pool.shutdown()
+            # intra-op threads are per calling thread: each worker sets its own
+            self._pool = ThreadPoolExecutor(workers, thread_name_prefix="nerf-member",
+                                            initializer=torch.set_num_threads,
+                                            initargs=(threads_each,))
+            self._shape = (workers, threads_each)
+        return self._pool
+
+
+def _with_grad_mode(enabled: bool, fn: Callable, item: tuple, kwargs: dict):
+    with torch.set_grad_enabled(enabled):
+        return fn(*item, **kwargs)
+
+
+def _density(field: nn.Module, points: torch.Tensor) -> torch.Tensor:
+    return field.density(points)
+
+
 class Trainer:
     def __init__(self, fields: nn.ModuleList, occupancy: OccupancyGrid, config: NerfConfig,
                  generator: torch.Generator, device: torch.device) -> None:
@@ -48,6 +97,7 @@ class Trainer:
             fused = tc.fused_adam and device.type in ("cpu", "cuda")
             self.optimizer = torch.optim.Adam(groups, betas=tc.betas, eps=tc.eps, fused=fused)
         self.params = tables + others
+        self.members = MemberThreads(device)
         self.step_count = 0
         self.rgb_ema: float | None = None
         self.depth_ema: float | None = None
@@ -61,46 +111,29 @@ class Trainer:
         return float(min(max(self.rgb_ema / self.depth_ema, 0.01), 100.0))
 
     def step(self, buffer: ImageBuffer) -> dict[str, float]:
-        tc, sc = self.cfg.trainer, self.cfg.sampler
+        tc = self.cfg.trainer
         self.optimizer.zero_grad(set_to_none=True)
+        lam = self.depth_weight()
+        # every random draw first, in member order: the run then does not depend on how
+        # (or whether in parallel) the members' passes are scheduled
+        batches = [self._draw(k, buffer) for k in range(len(self.fields))]
+        results = self.members.map(self._member_pass, zip(self.fields, batches, strict=True),
+                                   weights=(1.0, lam, tc.opacity_weight))
         total = torch.zeros((), device=self.device)
         parts = {"rgb": 0.0, "depth": 0.0, "opacity": 0.0}
-        lam = self.depth_weight()
-        samples = 0
-        for k, field in enumerate(self.fields):
-            batch = buffer.sample(k, tc.rays_per_batch, self.generator, tc.recent_images,
-                                  tc.recent_fraction)
-            if not bool(torch.isfinite(batch["depth"]).all()):
-                raise NonFiniteLossError(
-                    f"training step {self.step_count + 1}: the image buffer holds NaN or "
-                    f"infinite depth; the step was not applied and the model is as it was "
-                    f"after step {self.step_count}")
-            o, d = batch["origins"], batch["directions"]
-            dir_norm = d.norm(dim=-1)
-            _, t_far = ray_box(o, d, self.occupancy.lo, self.occupancy.hi)
-            t_lo, t_hi, t_s = training_intervals(batch["depth"], dir_norm, t_far, sc,
-                                                 self.generator)
-            points = o[:, None] + t_s[..., None] * d[:, None]
-            sigma, rgb = field(points.reshape(-1, 3))
-            samples += points.shape[0] * points.shape[1]
-            out = composite(sigma.view(t_s.shape), rgb.view(*t_s.shape, 3), t_lo, t_hi, t_s,
-                            dir_norm, field.background_rgb(), with_variance=False)
-            l_rgb = losses.rgb_l1(out["rgb"], batch["rgb"])
-            l_depth = losses.depth_l1(out["depth"], batch["depth"], buffer.depth_scale_m)
-            l_opacity = losses.opacity_l1(out["opacity"], batch["depth"])
-            total = total + l_rgb + lam * l_depth + tc.opacity_weight * l_opacity
-            parts["rgb"] += float(l_rgb.detach()) / len(self.fields)
-            parts["depth"] += float(l_depth.detach()) / len(self.fields)
-            parts["opacity"] += float(l_opacity.detach()) / len(self.fields)
-        loss = float(total.detach())
-        if not torch.isfinite(total):
+        for loss, terms in results:
+            total = total + loss
+            for key, value in terms.items():
+                parts[key] += value / len(self.fields)
+        samples = sum(len(b["t_s"]) * b["t_s"].shape[1] for b in batches)
+        loss = float(total)
+        if not math.isfinite(loss):
             self.optimizer.zero_grad(set_to_none=True)
             raise NonFiniteLossError(
                 f"training step {self.step_count + 1} gave a non-finite loss ({parts}); the "
                 f"step was not applied and the model is as it was after step "
                 f"{self.step_count}. Check the images and lower the learning rate"
             )
-        total.backward()
         if not grads_finite(self.params):
             self.optimizer.zero_grad(set_to_none=True)
             raise NonFiniteLossError(
@@ -118,6 +151,45 @@ class Trainer:
             self.update_occupancy()
         return {"loss": loss, **parts, "samples": samples, "depth_weight": lam}
 
+    def _draw(self, member: int, buffer: ImageBuffer) -> dict:
+        """One member's batch of rays and the strata along them (all the step's
+        randomness)."""
+        tc, sc = self.cfg.trainer, self.cfg.sampler
+        batch = buffer.sample(member, tc.rays_per_batch, self.generator, tc.recent_images,
+                              tc.recent_fraction)
+        if not bool(torch.isfinite(batch["depth"]).all()):
+            raise NonFiniteLossError(
+                f"training step {self.step_count + 1}: the image buffer holds NaN or "
+                f"infinite depth; the step was not applied and the model is as it was "
+                f"after step {self.step_count}")
+        batch["dir_norm"] = batch["directions"].norm(dim=-1)
+        _, t_far = ray_box(batch["origins"], batch["directions"], self.occupancy.lo,
+                           self.occupancy.hi)
+        batch["t_lo"], batch["t_hi"], batch["t_s"] = training_intervals(
+            batch["depth"], batch["dir_norm"], t_far, sc, self.generator)
+        batch["depth_scale_m"] = buffer.depth_scale_m
+        return batch
+
+    def _member_pass(self, field: nn.Module, batch: dict, weights: tuple[float, float, float]
+                     ) -> tuple[torch.Tensor, dict[str, float]]:
+        """Forward and (if its loss is finite) backward of one member on its batch; its
+        loss and the loss terms. Members share no parameters, so passes can run at once."""
+        o, d, t_s = batch["origins"], batch["directions"], batch["t_s"]
+        points = o[:, None] + t_s[..., None] * d[:, None]
+        sigma, rgb = field(points.reshape(-1, 3))
+        out = composite(sigma.view(t_s.shape), rgb.view(*t_s.shape, 3), batch["t_lo"],
+                        batch["t_hi"], t_s, batch["dir_norm"], field.background_rgb(),
+                        with_variance=False)
+        terms = {
+            "rgb": losses.rgb_l1(out["rgb"], batch["rgb"]),
+            "depth": losses.depth_l1(out["depth"], batch["depth"], batch["depth_scale_m"]),
+            "opacity": losses.opacity_l1(out["opacity"], batch["depth"]),
+        }
+        loss = terms["rgb"] + weights[1] * terms["depth"] + weights[2] * terms["opacity"]
+        if torch.isfinite(loss):
+            loss.backward()
+        return loss.detach(), {key: float(term.detach()) for key, term in terms.items()}
+
     @torch.no_grad()
     def update_occupancy(self) -> None:
         self.occupancy.update(self.max_density, self.cfg.sampler.occ_update_cells,
@@ -126,7 +198,7 @@ class Trainer:
     @torch.no_grad()
     def max_density(self, points: torch.Tensor) -> torch.Tensor:
         """Density of the densest member: a cell is empty only if every member agrees."""
-        return torch.stack([f.density(points) for f in self.fields]).amax(0)
+        return torch.stack(self.members.map(_density, ((f, points) for f in self.fields))).amax(0)
 
     def train(self, buffer: ImageBuffer, steps: int) -> dict[str, float]:
         start = time.perf_counter()
