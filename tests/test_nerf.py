@@ -172,9 +172,10 @@ def test_checkpoint_round_trip_and_refuses_other_map(trained, scene, tmp_path):
         NerfEnsemble.load(tmp_path / "none.pt", map_name="boxes")
 
 
-def _small(city) -> NerfEnsemble:
+def _small(city, lazy_tables: bool = False) -> NerfEnsemble:
     cfg = get_profile("tiny")
-    cfg = dataclasses.replace(cfg, trainer=dataclasses.replace(cfg.trainer, rays_per_batch=64))
+    cfg = dataclasses.replace(cfg, trainer=dataclasses.replace(cfg.trainer, rays_per_batch=64,
+                                                               lazy_tables=lazy_tables))
     return NerfEnsemble(city_scene_box(city), cfg, seed=0, map_name="boxes")
 
 
@@ -245,14 +246,17 @@ def two_threads():
     torch.set_num_threads(1)
 
 
-def test_members_trained_on_two_threads_at_once_give_the_one_thread_model(scene, two_threads):
-    """With two torch threads each member's pass runs on its own thread; the model and its
-    renders are bit for bit those of one thread, member after member."""
+@pytest.mark.parametrize("lazy", [False, True], ids=["dense-adam", "lazy-adam"])
+def test_members_trained_on_two_threads_at_once_give_the_one_thread_model(scene, two_threads,
+                                                                         lazy):
+    """With two torch threads each member's pass (and, with lazy Adam, its table update)
+    runs on its own thread; the model and its renders are bit for bit those of one
+    thread, member after member."""
     city, _, poses, images = scene
     models = []
     for threads in (1, 2):
         torch.set_num_threads(threads)
-        nerf = _small(city)
+        nerf = _small(city, lazy_tables=lazy)
         for (rgb, depth), pose in zip(images[:4], poses[:4], strict=True):
             nerf.observe(rgb, depth, pose)
         nerf.train(12)

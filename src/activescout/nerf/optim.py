@@ -20,23 +20,30 @@ gradients (the MLP) get the ordinary Adam update on the whole tensor.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
 
 
 class LazyAdam(torch.optim.Optimizer):
     def __init__(self, params, lr: float = 1e-3, betas: tuple[float, float] = (0.9, 0.999),
-                 eps: float = 1e-8) -> None:
+                 eps: float = 1e-8, map_fn: Callable | None = None) -> None:
         super().__init__(params, {"lr": lr, "betas": betas, "eps": eps})
         # per sparse parameter: (gradient accumulator, touched-row flags); zero between steps
         self._scratch: dict[torch.Tensor, tuple[torch.Tensor, torch.Tensor]] = {}
+        # ``map_fn(fn, items)`` runs the sparse updates (one per table, independent: the
+        # ensemble's MemberThreads runs them side by side); default: one after the other
+        self._map = map_fn or (lambda fn, items: [fn(*item) for item in items])
 
     @torch.no_grad()
     def step(self, closure=None):  # noqa: D102 - torch.optim.Optimizer's contract
         loss = closure() if closure is not None else None
-        for group in self.param_groups:
-            for p in group["params"]:
-                if p.grad is not None:
-                    self._update(p, group)
+        work = [(p, group) for group in self.param_groups for p in group["params"]
+                if p.grad is not None]
+        self._map(self._update, [item for item in work if item[0].grad.is_sparse])
+        for p, group in work:
+            if not p.grad.is_sparse:
+                self._update(p, group)
         return loss
 
     def _update(self, p: torch.Tensor, group: dict) -> None:

@@ -90,14 +90,14 @@ class Trainer:
         others = [p for f in fields for n, p in f.named_parameters()
                   if not n.startswith("encoding.")]
         groups = [{"params": tables, "lr": tc.lr}, {"params": others, "lr": tc.lr_mlp}]
+        self.members = MemberThreads(device)
         if tc.lazy_tables:
-            self.optimizer: torch.optim.Optimizer = LazyAdam(groups, betas=tc.betas,
-                                                             eps=tc.eps)
+            self.optimizer: torch.optim.Optimizer = LazyAdam(
+                groups, betas=tc.betas, eps=tc.eps,
+                map_fn=self.members.map)
         else:
             fused = tc.fused_adam and device.type in ("cpu", "cuda")
             self.optimizer = torch.optim.Adam(groups, betas=tc.betas, eps=tc.eps, fused=fused)
-        self.params = tables + others
-        self.members = MemberThreads(device)
         self.step_count = 0
         self.rgb_ema: float | None = None
         self.depth_ema: float | None = None
@@ -121,7 +121,7 @@ class Trainer:
                                    weights=(1.0, lam, tc.opacity_weight))
         total = torch.zeros((), device=self.device)
         parts = {"rgb": 0.0, "depth": 0.0, "opacity": 0.0}
-        for loss, terms in results:
+        for loss, terms, _ in results:
             total = total + loss
             for key, value in terms.items():
                 parts[key] += value / len(self.fields)
@@ -134,7 +134,7 @@ class Trainer:
                 f"step was not applied and the model is as it was after step "
                 f"{self.step_count}. Check the images and lower the learning rate"
             )
-        if not grads_finite(self.params):
+        if not all(finite for *_, finite in results):
             self.optimizer.zero_grad(set_to_none=True)
             raise NonFiniteLossError(
                 f"training step {self.step_count + 1} gave non-finite gradients; the step "
@@ -171,9 +171,10 @@ class Trainer:
         return batch
 
     def _member_pass(self, field: nn.Module, batch: dict, weights: tuple[float, float, float]
-                     ) -> tuple[torch.Tensor, dict[str, float]]:
-        """Forward and (if its loss is finite) backward of one member on its batch; its
-        loss and the loss terms. Members share no parameters, so passes can run at once."""
+                     ) -> tuple[torch.Tensor, dict[str, float], bool]:
+        """Forward and (if its loss is finite) backward of one member on its batch: its
+        loss, the loss terms and whether its gradients are finite. Members share no
+        parameters, so passes can run at once."""
         o, d, t_s = batch["origins"], batch["directions"], batch["t_s"]
         points = o[:, None] + t_s[..., None] * d[:, None]
         sigma, rgb = field(points.reshape(-1, 3))
@@ -186,9 +187,11 @@ class Trainer:
             "opacity": losses.opacity_l1(out["opacity"], batch["depth"]),
         }
         loss = terms["rgb"] + weights[1] * terms["depth"] + weights[2] * terms["opacity"]
-        if torch.isfinite(loss):
+        finite = bool(torch.isfinite(loss))
+        if finite:
             loss.backward()
-        return loss.detach(), {key: float(term.detach()) for key, term in terms.items()}
+            finite = grads_finite(list(field.parameters()))
+        return loss.detach(), {key: float(term.detach()) for key, term in terms.items()}, finite
 
     @torch.no_grad()
     def update_occupancy(self) -> None:
