@@ -331,7 +331,8 @@ class NerfEnsemble:
         self.fields.eval()
         chunk = 1 << 18
         sigma = torch.cat([
-            torch.stack([f.density(pts[i:i + chunk]) for f in self.fields])
+            torch.stack(self.trainer.members.map(
+                Field.density, ((f, pts[i:i + chunk]) for f in self.fields)))
             for i in range(0, len(pts), chunk)
         ], dim=1) if len(pts) else torch.zeros(self.members, 0, device=self.device)
         inside = ((pts >= self.occupancy.lo) & (pts <= self.occupancy.hi)).all(-1)

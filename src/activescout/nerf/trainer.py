@@ -13,6 +13,7 @@ from torch import nn
 from activescout.nerf import losses
 from activescout.nerf.buffer import ImageBuffer
 from activescout.nerf.config import NerfConfig
+from activescout.nerf.field import Field
 from activescout.nerf.occupancy import OccupancyGrid
 from activescout.nerf.optim import LazyAdam
 from activescout.nerf.renderer import composite
@@ -71,10 +72,6 @@ class MemberThreads:
 def _with_grad_mode(enabled: bool, fn: Callable, item: tuple, kwargs: dict):
     with torch.set_grad_enabled(enabled):
         return fn(*item, **kwargs)
-
-
-def _density(field: nn.Module, points: torch.Tensor) -> torch.Tensor:
-    return field.density(points)
 
 
 class Trainer:
@@ -201,7 +198,8 @@ class Trainer:
     @torch.no_grad()
     def max_density(self, points: torch.Tensor) -> torch.Tensor:
         """Density of the densest member: a cell is empty only if every member agrees."""
-        return torch.stack(self.members.map(_density, ((f, points) for f in self.fields))).amax(0)
+        return torch.stack(self.members.map(Field.density, ((f, points) for f in self.fields))
+                           ).amax(0)
 
     def train(self, buffer: ImageBuffer, steps: int) -> dict[str, float]:
         start = time.perf_counter()
