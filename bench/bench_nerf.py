@@ -68,7 +68,7 @@ def throughput(city, images, device: str, steps: int, rounds: int, seed: int,
                rays: int) -> None:
     print(f"\n== training throughput ({len(images)} images, {rays} rays per member and step, "
           f"best of {rounds} rounds of "
-          f"{steps} steps (baseline {max(2, steps // 4)}), rounds interleaved across variants; "
+          f"{steps} steps, rounds interleaved across variants; "
           f"device {device}, torch threads {torch.get_num_threads()}) ==")
     def with_rays(cfg):
         return dataclasses.replace(cfg, trainer=dataclasses.replace(cfg.trainer,
@@ -100,7 +100,7 @@ def throughput(city, images, device: str, steps: int, rounds: int, seed: int,
     best: dict[str, dict] = {}
     for _ in range(rounds):
         for name, nerf in nerfs.items():
-            n = max(2, steps // 4) if "naive" in name else steps
+            n = steps  # the baseline too: every round then holds one occupancy refresh
             stats = nerf.train(n)
             if name not in best or stats["samples_per_s"] > best[name]["samples_per_s"]:
                 best[name] = {**stats, "n": n}
@@ -198,7 +198,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     ap.add_argument("--profile", default="cpu-fast")
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: the cores)")
-    ap.add_argument("--throughput-steps", type=int, default=12)
+    # 16 = the profiles' occ_update_every: every round pays one occupancy refresh, as a
+    # step does on average (12 let the best round be one without)
+    ap.add_argument("--throughput-steps", type=int, default=16)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--psnr-pixels", type=int, default=0,
                     help="score PSNR on this many random pixels per image (0: whole images)")
