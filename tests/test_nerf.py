@@ -257,6 +257,7 @@ def test_members_trained_on_two_threads_at_once_give_the_one_thread_model(scene,
     for threads in (1, 2):
         torch.set_num_threads(threads)
         nerf = _small(city, lazy_tables=lazy)
+        nerf.trainer.members.enabled = True
         for (rgb, depth), pose in zip(images[:4], poses[:4], strict=True):
             nerf.observe(rgb, depth, pose)
         nerf.train(12)
@@ -275,6 +276,7 @@ def test_members_trained_on_two_threads_at_once_give_the_one_thread_model(scene,
 
 def test_a_nan_gradient_is_refused_on_two_threads_too(scene, two_threads):
     nerf = _trained_on_one_image(scene)
+    nerf.trainer.members.enabled = True
     hook = nerf.fields[1].encoding.plane_table.register_hook(
         lambda g: g.index_fill(0, torch.tensor([7]), float("nan")))
     _assert_step_refused(nerf, "non-finite gradients")

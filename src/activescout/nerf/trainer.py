@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Callable, Iterable
 from concurrent.futures import ThreadPoolExecutor
@@ -38,12 +39,15 @@ class MemberThreads:
     2-core machine two single-threaded passes at once beat one pass on two threads, whose
     small kernels spend their time in OpenMP barriers. Every random draw is made before,
     in member order, and a kernel's result does not depend on its thread count, so the
-    results are the same as in order on one thread. ``enabled = False`` runs them in turn
-    (bench/bench_nerf.py compares the two)."""
+    results should be those of one thread; they are on the test scenes (tests compare the
+    model, renders and a whole episode bit for bit), but a full philly_cc episode's
+    scene scores differed in their last bits from the first planning step, for a reason
+    not yet found. So it is off unless ``ACTIVESCOUT_MEMBER_THREADS=1`` (or ``enabled``
+    is set, as bench/bench_nerf.py does to compare the two)."""
 
     def __init__(self, device: torch.device) -> None:
         self.device = device
-        self.enabled = True
+        self.enabled = os.environ.get("ACTIVESCOUT_MEMBER_THREADS", "0") == "1"
         self._pool: ThreadPoolExecutor | None = None
         self._shape: tuple[int, int] = (0, 0)
 
