@@ -101,15 +101,15 @@ def throughput(city, images, device: str, steps: int, rounds: int, seed: int,
     best: dict[str, dict] = {}
     for _ in range(rounds):
         for name, nerf in nerfs.items():
-            n = steps  # the baseline too: every round then holds one occupancy refresh
-            stats = nerf.train(n)
+            # the baseline too: every round then holds one occupancy refresh
+            stats = nerf.train(steps)
             if name not in best or stats["samples_per_s"] > best[name]["samples_per_s"]:
-                best[name] = {**stats, "n": n}
+                best[name] = stats
     for name, stats in best.items():
         params = sum(p.numel() for p in nerfs[name].fields.parameters())
         print(f"{name:30s} {stats['samples_per_s'] / 1e6:7.3f} M samples/s  "
               f"{stats['rays_per_s'] / 1e3:7.1f} k rays/s  "
-              f"{stats['seconds'] / stats['n'] * 1e3:8.1f} ms/step  "
+              f"{stats['seconds'] / stats['steps'] * 1e3:8.1f} ms/step  "
               f"({params / 1e6:.1f} M params)")
     ref = best["naive hash (baseline)"]
     for name, stats in best.items():

@@ -119,7 +119,7 @@ class Trainer:
         # (or whether in parallel) the members' passes are scheduled
         batches = [self._draw(k, buffer) for k in range(len(self.fields))]
         results = self.members.map(self._member_pass, zip(self.fields, batches, strict=True),
-                                   weights=(1.0, lam, tc.opacity_weight))
+                                   depth_weight=lam, opacity_weight=tc.opacity_weight)
         total = torch.zeros((), device=self.device)
         parts = {"rgb": 0.0, "depth": 0.0, "opacity": 0.0}
         for loss, terms, _ in results:
@@ -171,8 +171,8 @@ class Trainer:
         batch["depth_scale_m"] = buffer.depth_scale_m
         return batch
 
-    def _member_pass(self, field: nn.Module, batch: dict, weights: tuple[float, float, float]
-                     ) -> tuple[torch.Tensor, dict[str, float], bool]:
+    def _member_pass(self, field: nn.Module, batch: dict, depth_weight: float,
+                     opacity_weight: float) -> tuple[torch.Tensor, dict[str, float], bool]:
         """Forward and (if its loss is finite) backward of one member on its batch: its
         loss, the loss terms and whether its gradients are finite. Members share no
         parameters, so passes can run at once."""
@@ -187,7 +187,7 @@ class Trainer:
             "depth": losses.depth_l1(out["depth"], batch["depth"], batch["depth_scale_m"]),
             "opacity": losses.opacity_l1(out["opacity"], batch["depth"]),
         }
-        loss = terms["rgb"] + weights[1] * terms["depth"] + weights[2] * terms["opacity"]
+        loss = terms["rgb"] + depth_weight * terms["depth"] + opacity_weight * terms["opacity"]
         finite = bool(torch.isfinite(loss))
         if finite:
             loss.backward()
