@@ -40,10 +40,10 @@ class MemberThreads:
     small kernels spend their time in OpenMP barriers. Every random draw is made before,
     in member order, and a kernel's result does not depend on its thread count, so the
     results should be those of one thread; they are on the test scenes (tests compare the
-    model, renders and a whole episode bit for bit), but a full philly_cc episode's
-    scene scores differed in their last bits from the first planning step, for a reason
-    not yet found. So it is off unless ``ACTIVESCOUT_MEMBER_THREADS=1`` (or ``enabled``
-    is set, as bench/bench_nerf.py does to compare the two)."""
+    model and renders bit for bit), but full philly_cc episodes still differ between one
+    and two threads (either way of running the members), for a reason not yet found. So
+    it is off unless ``ACTIVESCOUT_MEMBER_THREADS=1`` (or ``enabled`` is set, as
+    bench/bench_nerf.py does to compare the two)."""
 
     def __init__(self, device: torch.device) -> None:
         self.device = device
