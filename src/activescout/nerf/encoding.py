@@ -45,7 +45,10 @@ class WeightedGather(torch.autograd.Function):
     @staticmethod
     def backward(ctx, grad_out: torch.Tensor):
         idx, w = ctx.saved_tensors
-        src = (grad_out.unsqueeze(-2) * w.unsqueeze(-1)).reshape(-1, ctx.table_shape[1])
+        # the caller's features are a permuted view (point-major out of plane-major
+        # gathers): a contiguous gradient first keeps the product below contiguous, so
+        # the reshape for the scatter is a view and not a second copy (~1.5x backward)
+        src = (grad_out.contiguous().unsqueeze(-2) * w.unsqueeze(-1)).reshape(-1, ctx.table_shape[1])
         if ctx.sparse:
             grad = torch.sparse_coo_tensor(idx.reshape(1, -1), src, ctx.table_shape,
                                            check_invariants=False)
