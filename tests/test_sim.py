@@ -199,6 +199,26 @@ def philly():
     return World(_bundled_city())
 
 
+def test_renders_do_not_depend_on_pyrenders_node_order(philly, monkeypatch):
+    # pyrender draws nodes at equal distance from the camera in set order, which follows
+    # object ids: a process could draw the ground before the buildings or after, and the
+    # pixels where a wall meets the ground (equal depth) took either colour (1-4 per
+    # image on these views). Drawing the nodes in reverse must give the same images.
+    from pyrender.renderer import Renderer
+
+    poses = np.array([[x, y, 150.0, yaw, -45.0] for x, y, yaw in
+                      ((0.0, 0.0, 0.0), (0.0, 0.0, 120.0), (-200.0, 100.0, 240.0),
+                       (150.0, -100.0, 300.0))])
+    before = [philly.render(p) for p in poses]
+    ordered = Renderer._sorted_mesh_nodes
+    monkeypatch.setattr(Renderer, "_sorted_mesh_nodes",
+                        lambda self, scene: ordered(self, scene)[::-1])
+    for pose, (rgb, depth_m) in zip(poses, before, strict=True):
+        rgb_reversed, depth_reversed = philly.render(pose)
+        assert np.array_equal(rgb_reversed, rgb)
+        assert np.array_equal(depth_reversed, depth_m)
+
+
 def test_bundled_city_visible_from_above_and_street(philly):
     city = philly.city
     above = philly.visible_cells(np.array([300.0, 200.0, 150.0, 0.0, -90.0]))

@@ -83,12 +83,20 @@ class World:
         shared_renderer(intrinsics.width_px, intrinsics.height_px)  # fail early if no GL
         self.scene = pyrender.Scene(bg_color=SKY_RGBA, ambient_light=(1.0, 1.0, 1.0))
         buildings, ground = split_ground(city.mesh)
-        self._buildings = self.scene.add(_mesh(sun_shaded(buildings, sun)), name="buildings")
-        self._ground = self.scene.add(_mesh(sun_shaded(ground, sun)), name="ground")
+        # One node, two primitives: where a wall meets the ground both lie at the same
+        # depth, and pyrender draws nodes at equal distance in set order (by object id),
+        # so as two nodes those pixels took the wall's colour in one process and the
+        # ground's in the next (1-4 pixels per image, enough to change a NeRF run). A
+        # mesh's primitives are drawn in list order.
+        self._city = self.scene.add(
+            _mesh([sun_shaded(buildings, sun), sun_shaded(ground, sun)]), name="city")
         # Depth-only passes need no colours, so they draw the buildings with shared
-        # vertices: ~7x fewer vertices to transform (llvmpipe's vertex stage is serial).
+        # vertices: ~7x fewer vertices to transform (llvmpipe's vertex stage is serial),
+        # and the ground on its own; both are hidden but for the passes that ask for them.
         self._occluders = self.scene.add(_occluder_mesh(buildings), name="occluders")
-        self._occluders.mesh.is_visible = False  # drawn only by the depth passes
+        self._ground = self.scene.add(_mesh(ground), name="ground")
+        for node in (self._occluders, self._ground):
+            node.mesh.is_visible = False
         extent_m = float(np.linalg.norm(np.ptp(city.mesh.bounds, axis=0)))
         self._camera = pyrender.IntrinsicsCamera(
             1.0, 1.0, 0.0, 0.0, znear=ZNEAR_M, zfar=2.0 * extent_m + 2000.0
@@ -162,7 +170,7 @@ class World:
         n_targets = len(self.targets_m)
         if n_targets == 0:
             return []
-        seg_map = {self._buildings: 0, self._ground: 0}
+        seg_map = {self._city: 0}
         seg_map.update(
             {node: _seg_colour(i) for i, node in enumerate(self._target_nodes[:n_targets])}
         )
@@ -263,18 +271,23 @@ class World:
 
     def _depth(self, pose: np.ndarray, intrinsics: Intrinsics, seg_map: dict) -> np.ndarray:
         """z-depth of the nodes in ``seg_map`` alone: a segmentation pass draws only those,
-        so targets (and, for visibility, the ground) are left out without touching them."""
+        so targets (and, for visibility, the ground) are left out without touching them;
+        hidden ones (the depth-only meshes) are shown for the pass."""
         renderer = self._aim(pose, intrinsics)
-        self._occluders.mesh.is_visible = True
+        hidden = [node for node in seg_map if not node.mesh.is_visible]
+        for node in hidden:
+            node.mesh.is_visible = True
         try:
             _, depth_m = renderer.render(self.scene, _FLAGS_SEG, seg_map)
         finally:
-            self._occluders.mesh.is_visible = False
+            for node in hidden:
+                node.mesh.is_visible = False
         return depth_m
 
 
-def _mesh(mesh) -> pyrender.Mesh:
-    return pyrender.Mesh.from_trimesh(mesh, smooth=False)
+def _mesh(meshes) -> pyrender.Mesh:
+    """A trimesh, or a list of them (one primitive each, drawn in that order)."""
+    return pyrender.Mesh.from_trimesh(meshes, smooth=False)
 
 
 def _occluder_mesh(buildings) -> pyrender.Mesh:
