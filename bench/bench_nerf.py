@@ -14,9 +14,9 @@ encoding; the baseline is a pure-torch hash grid (a Python loop over 16 levels a
 corners, fp32, the default Adam), the others use fused gathers, bf16 autocast of the MLP
 and fused Adam, or lazy Adam (cpu-fine's 1 m planes, with dense Adam too for the
 ratio), at cpu-fast's 1024 rays per member and step. With 2 or more threads the bench runs
-the members' passes side by side (nerf/trainer.py MemberThreads, opt-in elsewhere with
-ACTIVESCOUT_MEMBER_THREADS=1); "members in turn" is cpu-fast with them one after the
-other on all the threads, the default. Quality: phase 1 trains on the
+the members' passes side by side (nerf/trainer.py MemberThreads, the default; off with
+ACTIVESCOUT_MEMBER_THREADS=0); "members in turn" is cpu-fast with them one after the
+other on all the threads. Quality: phase 1 trains on the
 30-image survey (camera at 150 m, a full yaw turn, pitch around -45 deg), phase 2 adds
 more views; after each phase (and at a
 few times inside it) the PSNR of the ensemble-mean colour on the 20 most recent images,
@@ -95,7 +95,7 @@ def throughput(city, images, device: str, steps: int, rounds: int, seed: int,
                             map_name=city.name)
         for rgb, depth, pose in images:
             nerf.observe(rgb, depth, pose)
-        nerf.trainer.members.enabled = "in turn" not in name  # opt-in elsewhere
+        nerf.trainer.members.enabled = "in turn" not in name
         nerf.train(2)  # warm-up (allocations, first optimiser state)
         nerfs[name] = nerf
     best: dict[str, dict] = {}

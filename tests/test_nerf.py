@@ -408,3 +408,83 @@ def test_lazy_table_adam_trains_to_the_same_bar(scene):
     assert r["loss_last"] < 0.5 * r["loss_first"]
     assert r["psnr_after"] > PSNR_BAR_DB
     assert get_profile("cpu-fine").trainer.lazy_tables
+
+
+def test_free_space_loss_pulls_log_density_down_above_half_the_threshold():
+    from activescout.nerf.losses import free_space
+
+    threshold = 0.01
+    sigma = torch.tensor([0.0, 0.004, 0.02, 2.0], requires_grad=True)
+    loss = free_space(sigma, threshold)
+    loss.backward()
+    expected = (np.log(0.02 / 0.005) + np.log(2.0 / 0.005)) / 4
+    assert float(loss.detach()) == pytest.approx(expected, rel=1e-5)
+    # the same pull on log-density for a faint floater as for a dense one, none below
+    # half the threshold, and a finite gradient where the field is empty
+    log_grad = sigma.grad * sigma.detach()
+    assert torch.all(torch.isfinite(sigma.grad))
+    assert log_grad[:2].abs().max() == 0.0
+    assert torch.allclose(log_grad[2:], torch.full((2,), 0.25))
+    assert float(free_space(torch.zeros(0), threshold)) == 0.0
+
+
+def test_occupancy_free_points_lie_in_seen_cells_clear_of_surfaces():
+    from activescout.nerf.occupancy import OccupancyGrid
+
+    grid = OccupancyGrid(np.zeros(3), np.full(3, 10.0), 1.0, 2, 0.01, 0.9,
+                         torch.device("cpu"))
+    gen = torch.Generator().manual_seed(0)
+    assert grid.free_points(16, gen).shape == (0, 3)  # nothing seen yet
+    xs = torch.arange(10) + 0.5
+    row = torch.stack([xs, torch.full_like(xs, 0.5), torch.full_like(xs, 0.5)], dim=-1)
+    grid.mark(row, torch.tensor([[9.5, 0.5, 0.5]]))  # a row of seen cells, a surface at x=9
+    grid.ema[grid.cell_index(torch.tensor([[2.5, 0.5, 0.5]]))[0]] = 1.0  # a floater at x=2
+    points = grid.free_points(400, gen)
+    assert points.shape == (400, 3)
+    cells = points.floor()
+    assert torch.all(cells[:, 1:] == 0) and torch.all(cells[:, 0] <= 7)  # x=8 is next to 9
+    assert int((cells[:, 0] == 2).sum()) >= 200  # half from the floater
+
+
+def test_free_space_loss_clears_floaters_from_seen_space(scene):
+    """Training rays cross free space in a few long strata, so the field keeps density
+    there that the renderer (1 m pieces through every occupied cell) adds up; points drawn
+    in seen free cells away from surfaces pull it below the occupancy threshold."""
+    city, _, poses, images = scene
+    floaters = {}
+    for weight in (0.0, 0.3):
+        cfg = get_profile("tiny")
+        cfg = dataclasses.replace(cfg, trainer=dataclasses.replace(
+            cfg.trainer, free_space_weight=weight))
+        nerf = NerfEnsemble(city_scene_box(city), cfg, seed=0, map_name="boxes")
+        for (rgb, depth), pose in zip(images, poses, strict=True):
+            nerf.observe(rgb, depth, pose)
+        nerf.train(150)
+        grid = nerf.occupancy
+        clear = grid.seen & ~grid.dilated(grid.surface)
+        cells = torch.nonzero(clear).squeeze(1)
+        sigma = nerf.density(grid._random_points_in(cells, torch.Generator().manual_seed(1)),
+                             reduce="max")
+        floaters[weight] = float((sigma > grid.threshold).float().mean())
+    assert floaters[0.3] < 0.5 * floaters[0.0], floaters
+
+
+def test_sky_colour_learns_from_sky_pixels_only(scene):
+    """A surface ray's leftover transmittance shows the sky colour, but must not teach it
+    (on philly_cc it pulled the sky's blue from 0.90 to 0.79)."""
+    nerf = _trained_on_one_image(scene)
+    trainer = nerf.trainer
+    batch = trainer._draw(0, nerf.buffer)
+    field = nerf.fields[0]
+    for sky_only in (False, True):
+        field.zero_grad(set_to_none=True)
+        keep = (batch["depth"] > 0) if not sky_only else (batch["depth"] <= 0)
+        assert bool(keep.any())
+        part = {k: (v[keep] if torch.is_tensor(v) and len(v) == len(keep) else v)
+                for k, v in batch.items()}
+        trainer._member_pass(field, part, depth_weight=1.0)
+        grad = field.background.grad
+        if sky_only:
+            assert grad is not None and float(grad.abs().sum()) > 0
+        else:
+            assert grad is None or float(grad.abs().sum()) == 0.0

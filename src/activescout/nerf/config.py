@@ -104,6 +104,13 @@ class TrainerConfig:
     # the ratio of their running means (the paper tunes them "to similar magnitude").
     depth_weight: float | None = None
     opacity_weight: float = 1.0
+    # per member and step, points in seen free space whose log-density above the
+    # occupancy threshold is penalised (losses.free_space): training rays sample free
+    # space in 4 strata tens of metres long, so the field grows floaters there (19 % of
+    # philly_cc's seen cells after a 300-step survey) that the renderer, marching 1 m
+    # pieces through every cell the grid calls occupied, adds up (nerf/README.md)
+    free_space_points: int = 2048
+    free_space_weight: float = 0.3
     bf16: bool = True  # autocast of the MLP (AMX-BF16 on this CPU, tensor cores on GPU)
     # tables: sparse gradients and Adam on the touched rows only (nerf/optim.py); the MLP
     # gets plain Adam from the same optimiser. False: torch's Adam over every parameter

@@ -48,7 +48,8 @@ class WeightedGather(torch.autograd.Function):
         # the caller's features are a permuted view (point-major out of plane-major
         # gathers): a contiguous gradient first keeps the product below contiguous, so
         # the reshape for the scatter is a view and not a second copy (~1.5x backward)
-        src = (grad_out.contiguous().unsqueeze(-2) * w.unsqueeze(-1)).reshape(-1, ctx.table_shape[1])
+        src = grad_out.contiguous().unsqueeze(-2) * w.unsqueeze(-1)
+        src = src.reshape(-1, ctx.table_shape[1])
         if ctx.sparse:
             grad = torch.sparse_coo_tensor(idx.reshape(1, -1), src, ctx.table_shape,
                                            check_invariants=False)

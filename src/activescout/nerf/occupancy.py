@@ -38,6 +38,8 @@ class OccupancyGrid:
         self.surface = torch.zeros(n, dtype=torch.bool, device=device)
         self._stale = True
         self._free_seen: torch.Tensor | None = None  # flat indices; None: to recompute
+        self._clear: torch.Tensor | None = None  # seen cells not next to a surface
+        self._floaters: torch.Tensor | None = None  # those the field calls dense
 
     # the occupied bits are derived from seen / surface / ema; many images are marked
     # between two queries (one per control step), so they are recomputed only when read
@@ -115,6 +117,8 @@ class OccupancyGrid:
         self.surface[flat[inside]] = True
         self._stale = True
         self._free_seen = None
+        self._clear = None
+        self._floaters = None
 
     @torch.no_grad()
     def update(self, density_fn: Callable[[torch.Tensor], torch.Tensor], n_cells: int,
@@ -128,18 +132,42 @@ class OccupancyGrid:
         if len(candidates) > n_cells:
             pick = torch.randint(len(candidates), (n_cells,), generator=generator)
             candidates = candidates[pick.to(candidates.device)]
-        dims = torch.as_tensor(self.dims, device=self.device)
-        ijk = torch.stack([candidates % dims[0], (candidates // dims[0]) % dims[1],
-                           candidates // (dims[0] * dims[1])], dim=-1).float()
-        jitter = torch.rand(ijk.shape, generator=generator).to(self.device)
-        points = self.lo + (ijk + jitter) * self.cell
-        sigma = density_fn(points)
+        sigma = density_fn(self._random_points_in(candidates, generator))
         # cells are drawn with replacement, so one cell can get several (jittered)
         # samples: an indexed assignment would keep whichever write lands last, which
         # depends on the thread count; a scatter max keeps the largest, whatever the order
         self.ema[candidates] = self.ema[candidates] * self.decay  # duplicates write alike
         self.ema.scatter_reduce_(0, candidates, sigma, reduce="amax")
         self._stale = True
+        self._floaters = None
+
+    def free_points(self, n: int, generator: torch.Generator) -> torch.Tensor:
+        """``n`` random points (n, 3) in seen free cells at least one cell from any
+        surface cell (a camera saw through them, and a 4 m cell next to a surface may
+        hold part of it): half in cells where the field's density estimate is above the
+        threshold (floaters, which rendering then evaluates), half in any such cell
+        (floaters the estimate has not found yet). Empty before anything was seen."""
+        if self._clear is None:
+            self._clear = torch.nonzero(self.seen & ~self.dilated(self.surface)).squeeze(1)
+        if self._floaters is None:
+            self._floaters = self._clear[self.ema[self._clear] > self.threshold]
+        pools = [p for p in (self._floaters, self._clear) if len(p)]
+        if n <= 0 or not pools:
+            return torch.zeros(0, 3, device=self.device)
+        counts = [n // len(pools)] * len(pools)
+        counts[-1] += n - sum(counts)
+        cells = torch.cat([pool[torch.randint(len(pool), (k,), generator=generator
+                                              ).to(pool.device)]
+                           for pool, k in zip(pools, counts, strict=True)])
+        return self._random_points_in(cells, generator)
+
+    def _random_points_in(self, cells: torch.Tensor, generator: torch.Generator
+                          ) -> torch.Tensor:
+        dims = torch.as_tensor(self.dims, device=self.device)
+        ijk = torch.stack([cells % dims[0], (cells // dims[0]) % dims[1],
+                           cells // (dims[0] * dims[1])], dim=-1).float()
+        jitter = torch.rand(ijk.shape, generator=generator).to(self.device)
+        return self.lo + (ijk + jitter) * self.cell
 
     def state_dict(self) -> dict:
         # a city grid has millions of cells: the masks as bits, the density estimate
@@ -169,3 +197,5 @@ class OccupancyGrid:
         self.surface = mask(state["surface"])
         self._stale = True
         self._free_seen = None
+        self._clear = None
+        self._floaters = None

@@ -38,16 +38,17 @@ class MemberThreads:
     to spare (members share no parameters, so their passes are independent): on this
     2-core machine two single-threaded passes at once beat one pass on two threads, whose
     small kernels spend their time in OpenMP barriers. Every random draw is made before,
-    in member order, and a kernel's result does not depend on its thread count, so the
-    results should be those of one thread; they are on the test scenes (tests compare the
-    model and renders bit for bit), but full philly_cc episodes still differ between one
-    and two threads (either way of running the members), for a reason not yet found. So
-    it is off unless ``ACTIVESCOUT_MEMBER_THREADS=1`` (or ``enabled`` is set, as
-    bench/bench_nerf.py does to compare the two)."""
+    in member order, so on two threads (one each) a run is bit for bit the one-thread run:
+    the one kernel here whose result depends on its thread count is oneDNN's bf16 weight
+    gradient (it splits the batch dimension by thread), and it then runs on one thread
+    either way (tests/test_nerf_scout.py runs an episode on one thread and on two). On
+    more threads each member gets its share, and results depend on the count.
+    ``ACTIVESCOUT_MEMBER_THREADS=0`` (or ``enabled = False``) runs them one after the
+    other on all the threads."""
 
     def __init__(self, device: torch.device) -> None:
         self.device = device
-        self.enabled = os.environ.get("ACTIVESCOUT_MEMBER_THREADS", "0") == "1"
+        self.enabled = os.environ.get("ACTIVESCOUT_MEMBER_THREADS", "1") != "0"
         self._pool: ThreadPoolExecutor | None = None
         self._shape: tuple[int, int] = (0, 0)
 
@@ -112,16 +113,15 @@ class Trainer:
         return float(min(max(self.rgb_ema / self.depth_ema, 0.01), 100.0))
 
     def step(self, buffer: ImageBuffer) -> dict[str, float]:
-        tc = self.cfg.trainer
         self.optimizer.zero_grad(set_to_none=True)
         lam = self.depth_weight()
         # every random draw first, in member order: the run then does not depend on how
         # (or whether in parallel) the members' passes are scheduled
         batches = [self._draw(k, buffer) for k in range(len(self.fields))]
         results = self.members.map(self._member_pass, zip(self.fields, batches, strict=True),
-                                   depth_weight=lam, opacity_weight=tc.opacity_weight)
+                                   depth_weight=lam)
         total = torch.zeros((), device=self.device)
-        parts = {"rgb": 0.0, "depth": 0.0, "opacity": 0.0}
+        parts = {"rgb": 0.0, "depth": 0.0, "opacity": 0.0, "free_space": 0.0}
         for loss, terms, _ in results:
             total = total + loss
             for key, value in terms.items():
@@ -169,25 +169,40 @@ class Trainer:
         batch["t_lo"], batch["t_hi"], batch["t_s"] = training_intervals(
             batch["depth"], batch["dir_norm"], t_far, sc, self.generator)
         batch["depth_scale_m"] = buffer.depth_scale_m
+        batch["free_points"] = self.occupancy.free_points(
+            tc.free_space_points if tc.free_space_weight > 0 else 0, self.generator)
         return batch
 
-    def _member_pass(self, field: nn.Module, batch: dict, depth_weight: float,
-                     opacity_weight: float) -> tuple[torch.Tensor, dict[str, float], bool]:
+    def _member_pass(self, field: nn.Module, batch: dict, depth_weight: float
+                     ) -> tuple[torch.Tensor, dict[str, float], bool]:
         """Forward and (if its loss is finite) backward of one member on its batch: its
         loss, the loss terms and whether its gradients are finite. Members share no
         parameters, so passes can run at once."""
+        tc = self.cfg.trainer
         o, d, t_s = batch["origins"], batch["directions"], batch["t_s"]
         points = o[:, None] + t_s[..., None] * d[:, None]
-        sigma, rgb = field(points.reshape(-1, 3))
+        free = batch["free_points"]
+        # one field evaluation for the rays' samples and the free-space points
+        sigma_all, rgb = field(torch.cat([points.reshape(-1, 3), free]))
+        sigma, sigma_free = sigma_all[:t_s.numel()], sigma_all[t_s.numel():]
+        rgb = rgb[:t_s.numel()]
+        # the sky colour learns from sky pixels only: a surface ray's leftover
+        # transmittance would otherwise pull it towards the ground's colours
+        background = field.background_rgb()
+        background = torch.where((batch["depth"] <= 0)[:, None], background,
+                                 background.detach())
         out = composite(sigma.view(t_s.shape), rgb.view(*t_s.shape, 3), batch["t_lo"],
-                        batch["t_hi"], t_s, batch["dir_norm"], field.background_rgb(),
+                        batch["t_hi"], t_s, batch["dir_norm"], background,
                         with_variance=False)
         terms = {
             "rgb": losses.rgb_l1(out["rgb"], batch["rgb"]),
             "depth": losses.depth_l1(out["depth"], batch["depth"], batch["depth_scale_m"]),
             "opacity": losses.opacity_l1(out["opacity"], batch["depth"]),
+            "free_space": losses.free_space(sigma_free, self.cfg.sampler.occ_threshold),
         }
-        loss = terms["rgb"] + depth_weight * terms["depth"] + opacity_weight * terms["opacity"]
+        loss = (terms["rgb"] + depth_weight * terms["depth"]
+                + tc.opacity_weight * terms["opacity"]
+                + tc.free_space_weight * terms["free_space"])
         finite = bool(torch.isfinite(loss))
         if finite:
             loss.backward()
@@ -219,6 +234,7 @@ class Trainer:
             "rgb_l1": last.get("rgb", float("nan")),
             "depth_l1": last.get("depth", float("nan")),
             "opacity_l1": last.get("opacity", float("nan")),
+            "free_space": last.get("free_space", float("nan")),
             "depth_weight": last.get("depth_weight", float("nan")),
             "steps": steps,
             "seconds": seconds,
