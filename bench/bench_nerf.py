@@ -5,6 +5,7 @@
     python bench/bench_nerf.py --part throughput --throughput-steps 20
     python bench/bench_nerf.py --part quality --phase-seconds 30 --profile cpu-fast
     python bench/bench_nerf.py --part quality --profile cpu-fine --psnr-pixels 1024
+    python bench/bench_nerf.py --part quality --psnr-pixels 1024 --free-space-weight 0
     python bench/bench_nerf.py --part quality --clock cpu --threads 1   # on a busy machine
     python bench/bench_nerf.py --device cuda --profile paper --phase-steps 4000
     python bench/bench_nerf.py --part occupancy --threads 1   # seen-space marking
@@ -66,16 +67,22 @@ def capture(world, poses: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, np.n
 
 
 def throughput(city, images, device: str, steps: int, rounds: int, seed: int,
-               rays: int) -> None:
+               rays: int, free_space_weight: float | None = None) -> None:
     print(f"\n== training throughput ({len(images)} images, {rays} rays per member and step, "
           f"best of {rounds} rounds of "
           f"{steps} steps, rounds interleaved across variants; "
           f"device {device}, torch threads {torch.get_num_threads()}) ==")
     def with_rays(cfg):
-        return dataclasses.replace(cfg, trainer=dataclasses.replace(cfg.trainer,
-                                                                    rays_per_batch=rays))
+        weight = cfg.trainer.free_space_weight if free_space_weight is None else (
+            free_space_weight)
+        return dataclasses.replace(cfg, trainer=dataclasses.replace(
+            cfg.trainer, rays_per_batch=rays, free_space_weight=weight))
 
     base, fine = with_rays(get_profile("cpu-fast")), with_rays(get_profile("cpu-fine"))
+    tc = base.trainer
+    print(f"every variant: free-space loss weight {tc.free_space_weight}"
+          + (f", {tc.free_space_points} points per member and step (in ms/step, not counted"
+             f" as samples)" if tc.free_space_weight > 0 else ""))
     variants = {
         "naive hash (baseline)": dataclasses.replace(
             base, encoding=dataclasses.replace(base.encoding, kind="hash-naive"),
@@ -141,12 +148,26 @@ def occupancy(city, images, device: str) -> None:
           f"space (and {int((ours & ~ref).sum())} cells it does not)")
 
 
+def floaters(nerf) -> str:
+    """Seen cells clear of surfaces (a camera saw through them) where the occupancy
+    grid's density estimate is above its threshold: space the renderer evaluates and the
+    field should have emptied."""
+    grid = nerf.occupancy
+    clear = grid.seen & ~grid.dilated(grid.surface)
+    dense = clear & (grid.ema > grid.threshold)
+    return f"{int(dense.sum())} of {int(clear.sum())} seen clear cells dense"
+
+
 def quality(city, world, rng, args) -> None:
     cfg = get_profile(args.profile)
+    if args.free_space_weight is not None:  # the ablation of the free-space loss
+        cfg = dataclasses.replace(cfg, trainer=dataclasses.replace(
+            cfg.trainer, free_space_weight=args.free_space_weight))
     clock = CLOCKS[args.clock]
     print(f"\n== quality: {city.name} survey, profile {cfg.name}, device {args.device}, "
           f"budget per phase {args.phase_seconds:.0f} s ({args.clock} clock) or "
-          f"{args.phase_steps} steps ==")
+          f"{args.phase_steps} steps; free-space loss weight "
+          f"{cfg.trainer.free_space_weight} ==")
     nerf = NerfEnsemble(city_scene_box(city), cfg, device=args.device, seed=args.seed,
                         map_name=city.name)
     phases = [("survey", survey(city, rng)), ("+extra views", extra_poses(city, rng))]
@@ -187,7 +208,7 @@ def quality(city, world, rng, args) -> None:
         p20 = nerf.psnr(20, pixels=args.psnr_pixels or None)
         print(f"phase {name!r}: {nerf.n_images} images, {steps} steps, {train_s:.1f} s "
               f"training -> PSNR on the 20 most recent images {p20:.2f} dB "
-              f"(evaluation {time.perf_counter() - t0:.1f} s)")
+              f"(evaluation {time.perf_counter() - t0:.1f} s); {floaters(nerf)}")
     print(f"total training time {total_train_s:.1f} s ({args.clock} clock)")
 
 
@@ -215,6 +236,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--phase-steps", type=int, default=0, help="steps per phase (0: time)")
     ap.add_argument("--chunk-steps", type=int, default=25)
     ap.add_argument("--marks", type=int, default=3)
+    ap.add_argument("--free-space-weight", type=float, default=None,
+                    help="override the profiles' free-space loss weight (0: off; every "
+                         "variant of the throughput part gets the same)")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     threads = args.threads or len(os.sched_getaffinity(0))
@@ -233,7 +257,7 @@ def main(argv: list[str] | None = None) -> None:
         images = capture(world, survey(city, np.random.default_rng(args.seed)))
         print(f"captured {len(images)} survey images in {time.perf_counter() - t0:.1f} s")
         throughput(city, images, args.device, args.throughput_steps, args.rounds, args.seed,
-                   args.throughput_rays)
+                   args.throughput_rays, args.free_space_weight)
     if args.part in ("all", "occupancy"):
         occupancy(city, capture(world, survey(city, np.random.default_rng(args.seed))),
                   args.device)

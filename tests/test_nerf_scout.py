@@ -126,8 +126,10 @@ def test_tiny_nerf_episode_records_the_nerf(tmp_path, small_city, nerf_config):
 
 
 def test_a_nerf_episode_is_the_same_on_one_thread_and_two(tmp_path, small_city, nerf_config):
-    """Same seed and config, same run, whatever the thread count (the occupancy refresh
-    once depended on the order its threads wrote a cell drawn twice)."""
+    """Same seed and config, the same run on one thread and on two (the occupancy refresh
+    once depended on the order its threads wrote a cell drawn twice; on two threads the
+    members train side by side, one thread each, so oneDNN's bf16 weight gradient, whose
+    rounding follows its thread count, runs on one thread either way)."""
     before = torch.get_num_threads()
     tables = []
     try:
