@@ -8,7 +8,9 @@ can disagree about space no camera has seen, which is the information the scout 
 for), or when the field itself puts density there: the density estimate per cell is an
 exponential moving maximum (as in Instant-NGP and nerfacc), refreshed every few
 training steps on a random subset of the seen cells, so floaters the field grows in
-seen space are sampled (and rendered) rather than hidden.
+seen space are sampled (and rendered) rather than hidden; and trained away:
+``free_points`` draws points in seen cells clear of surfaces, half of them in the
+floaters the estimate found, for the trainer's free-space loss.
 """
 
 from __future__ import annotations
