@@ -39,10 +39,11 @@ class MemberThreads:
     2-core machine two single-threaded passes at once beat one pass on two threads, whose
     small kernels spend their time in OpenMP barriers. Every random draw is made before,
     in member order, so on two threads (one each) a run is bit for bit the one-thread run:
-    the one kernel here whose result depends on its thread count is oneDNN's bf16 weight
-    gradient (it splits the batch dimension by thread), and it then runs on one thread
-    either way (tests/test_nerf_scout.py runs an episode on one thread and on two). On
-    more threads each member gets its share, and results depend on the count.
+    kernels whose rounding follows their thread count (oneDNN's bf16 weight gradient
+    splits the batch dimension by thread) then run on one thread either way
+    (tests/test_nerf_scout.py runs an episode on one thread and on two; so did a full
+    philly_cc episode). On more threads each member gets its share, and results depend on
+    the count.
     ``ACTIVESCOUT_MEMBER_THREADS=0`` (or ``enabled = False``) runs them one after the
     other on all the threads."""
 
