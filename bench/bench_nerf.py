@@ -73,10 +73,9 @@ def throughput(city, images, device: str, steps: int, rounds: int, seed: int,
           f"{steps} steps, rounds interleaved across variants; "
           f"device {device}, torch threads {torch.get_num_threads()}) ==")
     def with_rays(cfg):
-        weight = cfg.trainer.free_space_weight if free_space_weight is None else (
-            free_space_weight)
-        return dataclasses.replace(cfg, trainer=dataclasses.replace(
-            cfg.trainer, rays_per_batch=rays, free_space_weight=weight))
+        cfg = with_free_space_weight(cfg, free_space_weight)
+        return dataclasses.replace(cfg, trainer=dataclasses.replace(cfg.trainer,
+                                                                    rays_per_batch=rays))
 
     base, fine = with_rays(get_profile("cpu-fast")), with_rays(get_profile("cpu-fine"))
     tc = base.trainer
@@ -153,16 +152,20 @@ def floaters(nerf) -> str:
     grid's density estimate is above its threshold: space the renderer evaluates and the
     field should have emptied."""
     grid = nerf.occupancy
-    clear = grid.seen & ~grid.dilated(grid.surface)
-    dense = clear & (grid.ema > grid.threshold)
-    return f"{int(dense.sum())} of {int(clear.sum())} seen clear cells dense"
+    return (f"{len(grid.floater_cells())} of {len(grid.clear_cells())} seen clear cells "
+            f"dense")
+
+
+def with_free_space_weight(cfg, weight: float | None):
+    """``cfg`` with its free-space loss weight replaced (None: as it is)."""
+    if weight is None:
+        return cfg
+    return dataclasses.replace(cfg, trainer=dataclasses.replace(cfg.trainer,
+                                                                free_space_weight=weight))
 
 
 def quality(city, world, rng, args) -> None:
-    cfg = get_profile(args.profile)
-    if args.free_space_weight is not None:  # the ablation of the free-space loss
-        cfg = dataclasses.replace(cfg, trainer=dataclasses.replace(
-            cfg.trainer, free_space_weight=args.free_space_weight))
+    cfg = with_free_space_weight(get_profile(args.profile), args.free_space_weight)
     clock = CLOCKS[args.clock]
     print(f"\n== quality: {city.name} survey, profile {cfg.name}, device {args.device}, "
           f"budget per phase {args.phase_seconds:.0f} s ({args.clock} clock) or "

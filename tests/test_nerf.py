@@ -461,9 +461,8 @@ def test_free_space_loss_clears_floaters_from_seen_space(scene):
             nerf.observe(rgb, depth, pose)
         nerf.train(150)
         grid = nerf.occupancy
-        clear = grid.seen & ~grid.dilated(grid.surface)
-        cells = torch.nonzero(clear).squeeze(1)
-        sigma = nerf.density(grid._random_points_in(cells, torch.Generator().manual_seed(1)),
+        sigma = nerf.density(grid._random_points_in(grid.clear_cells(),
+                                                    torch.Generator().manual_seed(1)),
                              reduce="max")
         floaters[weight] = float((sigma > grid.threshold).float().mean())
     assert floaters[0.3] < 0.5 * floaters[0.0], floaters

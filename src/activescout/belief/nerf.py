@@ -71,12 +71,10 @@ class NerfBelief(SceneBelief):
         self.snapshot_intrinsics = snapshot_intrinsics or scoring_intrinsics
         self.detection_range_m = detection_range_m
         self.cell_points_m = grid.points_at(scene.target_altitude_m)
-        self._solid: torch.Tensor | None = None
 
     # -- learning ---------------------------------------------------------------------
     def observe(self, rgb: np.ndarray, depth_m: np.ndarray, pose: np.ndarray) -> None:
         self.nerf.observe(rgb, depth_m, pose)
-        self._solid = None  # new surfaces
 
     def update(self) -> dict[str, float]:
         t0 = time.perf_counter()
@@ -88,7 +86,6 @@ class NerfBelief(SceneBelief):
                 "keeps every completed step"
             ) from exc
         train_s = time.perf_counter() - t0
-        self._solid = None  # new density estimates
         psnr_db = self.nerf.psnr(self.psnr_views, pixels=PSNR_PIXELS)
         return {
             "loss": float(stats.get("loss", np.nan)),
@@ -107,11 +104,7 @@ class NerfBelief(SceneBelief):
         solid = torch.nonzero(self._solid_grid()).squeeze(1)
         if len(solid) > MAX_OCCUPIED_POINTS:
             solid = solid[:: len(solid) // MAX_OCCUPIED_POINTS + 1]
-        dims = torch.as_tensor(grid.dims, device=grid.device)
-        ijk = torch.stack(
-            [solid % dims[0], (solid // dims[0]) % dims[1], solid // (dims[0] * dims[1])], dim=-1
-        ).float()
-        centres = (grid.lo + (ijk + 0.5) * grid.cell).cpu().numpy()
+        centres = (grid.lo + (grid.cell_ijk(solid) + 0.5) * grid.cell).cpu().numpy()
         return {"rgb": rgb, "depth_m": view["depth_mean"].astype(np.float32), "occupied_m": centres}
 
     def save(self, folder) -> None:
@@ -192,9 +185,8 @@ class NerfBelief(SceneBelief):
         return out
 
     def _solid_grid(self) -> torch.Tensor:
-        if self._solid is None:
-            self._solid = self.nerf.occupancy.dilated(self.nerf.occupancy.surface)
-        return self._solid
+        # observed surfaces grown by one cell, cached by the grid until new images
+        return self.nerf.occupancy.near_surface()
 
     def _solid_at(self, points_m: torch.Tensor) -> torch.Tensor:
         flat, inside = self.nerf.occupancy.cell_index(points_m)

@@ -38,10 +38,22 @@ class OccupancyGrid:
         self.ema = torch.zeros(n, device=device)
         self.seen = torch.zeros(n, dtype=torch.bool, device=device)
         self.surface = torch.zeros(n, dtype=torch.bool, device=device)
+        self._forget_derived()
+
+    def _forget_derived(self) -> None:
+        """Drop what is derived from seen / surface (after new marks or a load)."""
         self._stale = True
+        self._near_surface: torch.Tensor | None = None  # surface grown by one cell
         self._free_seen: torch.Tensor | None = None  # flat indices; None: to recompute
         self._clear: torch.Tensor | None = None  # seen cells not next to a surface
         self._floaters: torch.Tensor | None = None  # those the field calls dense
+
+    def near_surface(self) -> torch.Tensor:
+        """The surface cells grown by one cell (refresh's closure and the clear cells
+        both need it after each batch of new images)."""
+        if self._near_surface is None:
+            self._near_surface = self.dilated(self.surface)
+        return self._near_surface
 
     # the occupied bits are derived from seen / surface / ema; many images are marked
     # between two queries (one per control step), so they are recomputed only when read
@@ -74,8 +86,7 @@ class OccupancyGrid:
         # close the seen mask by one cell away from surfaces: rays one cell apart (far
         # range) or clipping a cell's corner leave single unseen cells inside seen space
         near_seen = self.dilated(self.seen)
-        near_surface = self.dilated(self.surface)
-        seen = self.seen | (near_seen & ~near_surface)
+        seen = self.seen | (near_seen & ~self.near_surface())
         occ = self.surface | ~seen | (self.ema > self.threshold)
         self._fine = occ
         grid = occ.view(shape).float()
@@ -117,10 +128,7 @@ class OccupancyGrid:
         flat, inside = self.cell_index(surface_points_m)
         self.seen[flat[inside]] = True
         self.surface[flat[inside]] = True
-        self._stale = True
-        self._free_seen = None
-        self._clear = None
-        self._floaters = None
+        self._forget_derived()
 
     @torch.no_grad()
     def update(self, density_fn: Callable[[torch.Tensor], torch.Tensor], n_cells: int,
@@ -149,12 +157,10 @@ class OccupancyGrid:
         hold part of it): half in cells where the field's density estimate is above the
         threshold (floaters, which rendering then evaluates), half in any such cell
         (floaters the estimate has not found yet). Empty before anything was seen."""
-        if self._clear is None:
-            self._clear = torch.nonzero(self.seen & ~self.dilated(self.surface)).squeeze(1)
-        if self._floaters is None:
-            self._floaters = self._clear[self.ema[self._clear] > self.threshold]
-        pools = [p for p in (self._floaters, self._clear) if len(p)]
-        if n <= 0 or not pools:
+        if n <= 0:
+            return torch.zeros(0, 3, device=self.device)
+        pools = [p for p in (self.floater_cells(), self.clear_cells()) if len(p)]
+        if not pools:
             return torch.zeros(0, 3, device=self.device)
         counts = [n // len(pools)] * len(pools)
         counts[-1] += n - sum(counts)
@@ -163,11 +169,29 @@ class OccupancyGrid:
                            for pool, k in zip(pools, counts, strict=True)])
         return self._random_points_in(cells, generator)
 
+    def clear_cells(self) -> torch.Tensor:
+        """Flat indices of the seen cells at least one cell from any surface cell."""
+        if self._clear is None:
+            self._clear = torch.nonzero(self.seen & ~self.near_surface()).squeeze(1)
+        return self._clear
+
+    def floater_cells(self) -> torch.Tensor:
+        """The clear cells whose density estimate is above the threshold: space the
+        cameras saw through that the renderer still evaluates."""
+        if self._floaters is None:
+            clear = self.clear_cells()
+            self._floaters = clear[self.ema[clear] > self.threshold]
+        return self._floaters
+
+    def cell_ijk(self, cells: torch.Tensor) -> torch.Tensor:
+        """(i, j, k) of flat cell indices (the inverse of ``cell_index``), as floats."""
+        dims = torch.as_tensor(self.dims, device=cells.device)
+        return torch.stack([cells % dims[0], (cells // dims[0]) % dims[1],
+                            cells // (dims[0] * dims[1])], dim=-1).float()
+
     def _random_points_in(self, cells: torch.Tensor, generator: torch.Generator
                           ) -> torch.Tensor:
-        dims = torch.as_tensor(self.dims, device=self.device)
-        ijk = torch.stack([cells % dims[0], (cells // dims[0]) % dims[1],
-                           cells // (dims[0] * dims[1])], dim=-1).float()
+        ijk = self.cell_ijk(cells)
         jitter = torch.rand(ijk.shape, generator=generator).to(self.device)
         return self.lo + (ijk + jitter) * self.cell
 
@@ -197,7 +221,4 @@ class OccupancyGrid:
         self.ema = ema
         self.seen = mask(state["seen"])
         self.surface = mask(state["surface"])
-        self._stale = True
-        self._free_seen = None
-        self._clear = None
-        self._floaters = None
+        self._forget_derived()
