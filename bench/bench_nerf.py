@@ -14,13 +14,15 @@ Throughput: the same survey images, sampler, renderer, loss and MLP (2 x 128) fo
 encoding; the baseline is a pure-torch hash grid (a Python loop over 16 levels and 8
 corners, fp32, the default Adam), the others use fused gathers, bf16 autocast of the MLP
 and fused Adam, or lazy Adam (cpu-fine's 1 m planes, with dense Adam too for the
-ratio), at cpu-fast's 1024 rays per member and step. With 2 or more threads the bench runs
-the members' passes side by side (nerf/trainer.py MemberThreads, the default; off with
-ACTIVESCOUT_MEMBER_THREADS=0); "members in turn" is cpu-fast with them one after the
-other on all the threads. Quality: phase 1 trains on the
-30-image survey (camera at 150 m, a full yaw turn, pitch around -45 deg), phase 2 adds
-more views; after each phase (and at a
-few times inside it) the PSNR of the ensemble-mean colour on the 20 most recent images,
+ratio), at cpu-fast's 1024 rays per member and step. The last row ("ceiling") is
+cpu-fast with tables small enough to stay in cache: the cost of everything but the
+encoding's tables, so its ratio bounds what any encoding can reach with this pipeline.
+With 2 or more threads the bench runs the members' passes side by side
+(nerf/trainer.py MemberThreads, the default; off with ACTIVESCOUT_MEMBER_THREADS=0);
+"members in turn" is cpu-fast with them one after the other on all the threads.
+Quality: phase 1 trains on the 30-image survey (camera at 150 m, a full yaw turn, pitch
+around -45 deg), phase 2 adds more views; after each phase (and at a few times inside
+it) the PSNR of the ensemble-mean colour on the 20 most recent images,
 the paper's Figure 7 metric.
 """
 
@@ -94,6 +96,13 @@ def throughput(city, images, device: str, steps: int, rounds: int, seed: int,
         "planes 1 m, dense fused Adam": dataclasses.replace(
             fine, trainer=dataclasses.replace(fine.trainer, lazy_tables=False)),
         "planes 1 m, lazy Adam (cpu-fine)": fine,
+        # not a model: cpu-fast with 32-128 m texels, whose ~2 k-row tables stay in cache
+        # and cost almost nothing to update; what is left is the pipeline every variant
+        # shares (sampler, 2 x 128 MLP, compositing, losses, refresh), so the ratio of
+        # this row is the most any encoding can reach here
+        "ceiling: tables in cache": dataclasses.replace(base, encoding=dataclasses.replace(
+            base.encoding, plane_coarsest_m=128.0, plane_finest_m=64.0, side_plane_m=128.0,
+            z_coarsest_m=64.0, z_finest_m=32.0)),
     }
     nerfs = {}
     for name, cfg in variants.items():

@@ -229,11 +229,19 @@ def test_nan_loss_is_reported_and_model_unchanged(scene):
     _assert_step_refused(nerf, "not applied")
 
 
+def _one_nan(grad: torch.Tensor) -> torch.Tensor:
+    """``grad`` (a table's sparse gradient, or a dense one) with one value NaN."""
+    if not grad.is_sparse:
+        return grad.index_fill(0, torch.tensor([7]), float("nan"))
+    values = grad._values().clone()
+    values[7, 0] = float("nan")
+    return torch.sparse_coo_tensor(grad._indices(), values, grad.shape, check_invariants=False)
+
+
 def test_nan_gradient_with_finite_loss_is_reported_and_model_unchanged(scene):
     nerf = _trained_on_one_image(scene)
     # one NaN in one member's table gradient, the loss itself finite
-    hook = nerf.fields[1].encoding.plane_table.register_hook(
-        lambda g: g.index_fill(0, torch.tensor([7]), float("nan")))
+    hook = nerf.fields[1].encoding.plane_table.register_hook(_one_nan)
     _assert_step_refused(nerf, "non-finite gradients")
     hook.remove()
     nerf.train(1)  # and training goes on once the gradients are finite again
@@ -277,8 +285,7 @@ def test_members_trained_on_two_threads_at_once_give_the_one_thread_model(scene,
 def test_a_nan_gradient_is_refused_on_two_threads_too(scene, two_threads):
     nerf = _trained_on_one_image(scene)
     nerf.trainer.members.enabled = True
-    hook = nerf.fields[1].encoding.plane_table.register_hook(
-        lambda g: g.index_fill(0, torch.tensor([7]), float("nan")))
+    hook = nerf.fields[1].encoding.plane_table.register_hook(_one_nan)
     _assert_step_refused(nerf, "non-finite gradients")
     hook.remove()
 

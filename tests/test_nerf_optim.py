@@ -1,4 +1,5 @@
-"""Sparse table gradients and the lazy (touched-rows) Adam of the cpu-fine profile."""
+"""Sparse table gradients, the dense table Adam fed by them, and the lazy (touched-rows)
+Adam of the cpu-fine profile."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import torch
 
 from activescout.nerf.config import EncodingConfig
 from activescout.nerf.encoding import PlaneEncoding, WeightedGather
-from activescout.nerf.optim import LazyAdam
+from activescout.nerf.optim import LazyAdam, TableAdam
 from activescout.nerf.trainer import grads_finite
 
 ROWS, FEATURES = 50, 3
@@ -112,3 +113,32 @@ def test_grads_finite_sees_a_bad_value_in_a_sparse_gradient(bad):
     table.grad = torch.sparse_coo_tensor(torch.tensor([[1, 1, 4]]), values, table.shape,
                                          check_invariants=True)
     assert not grads_finite([table])
+
+
+@pytest.mark.parametrize("fused", [True, False])
+def test_table_adam_from_sparse_gradients_is_dense_adam_bit_for_bit(fused):
+    table_params, adam_params = _pair()
+    table_adam = TableAdam(table_params, lr=0.1, betas=(0.9, 0.99), eps=1e-15, fused=fused)
+    adam = torch.optim.Adam(adam_params, lr=0.1, betas=(0.9, 0.99), eps=1e-15, fused=fused)
+    # different rows each step: a buffer not cleared after a step would carry its rows on
+    for rows, scale in (([3, 3, 7], 1.0), ([7, 9], 2.0), ([1, 4, 4, 4], 0.5)):
+        _step(table_params, table_adam, rows, sparse=True, scale=scale)
+        _step(adam_params, adam, rows, sparse=False, scale=scale)
+        for a, b in zip(table_params, adam_params, strict=True):
+            assert torch.equal(a, b)
+    assert not table_adam._dense[table_params[0]].any()  # zero again between steps
+
+
+def test_table_adam_state_loads_into_torch_adam_and_back():
+    params, twin = _pair()
+    table_adam = TableAdam(params, lr=0.1, fused=True)
+    _step(params, table_adam, [1, 2], sparse=True)
+    with torch.no_grad():
+        for a, b in zip(twin, params, strict=True):
+            a.copy_(b)
+    adam = torch.optim.Adam(twin, lr=0.1, fused=True)
+    adam.load_state_dict(copy.deepcopy(table_adam.state_dict()))  # a checkpoint's state
+    _step(params, table_adam, [2, 5], sparse=True)
+    _step(twin, adam, [2, 5], sparse=False)
+    for a, b in zip(params, twin, strict=True):
+        assert torch.equal(a, b)

@@ -140,6 +140,9 @@ class PlaneEncoding(Encoding):
         self.register_buffer("scale_a", (torch.tensor(n_a) - 1) / ext_t[axes_a])
         self.register_buffer("scale_b", (torch.tensor(n_b) - 1) / ext_t[axes_b])
         self.register_buffer("offsets", torch.tensor(offsets))
+        self.register_buffer("corner_rows", torch.stack(
+            [torch.zeros_like(self.n_a), torch.ones_like(self.n_a), self.n_a, self.n_a + 1], -1),
+            persistent=False)
         self.register_buffer("n_z", torch.tensor(n_z, dtype=torch.long))
         self.register_buffer("scale_z", (torch.tensor(n_z, dtype=torch.float32) - 1) / ext_t[2])
         self.register_buffer("z_off", torch.as_tensor(np.asarray(z_off, dtype=np.int64)))
@@ -154,22 +157,27 @@ class PlaneEncoding(Encoding):
         cb = p[self.axes_b] * self.scale_b[:, None]
         ia = torch.clamp(ca.floor(), max=(self.n_a - 2).to(ca.dtype)[:, None]).clamp(min=0)
         ib = torch.clamp(cb.floor(), max=(self.n_b - 2).to(cb.dtype)[:, None]).clamp(min=0)
-        fa, fb = ca - ia, cb - ib
-        n_a = self.n_a[:, None]
-        base = self.offsets[:, None] + ib.long() * n_a + ia.long()
-        idx = torch.stack([base, base + 1, base + n_a, base + n_a + 1], dim=-1)
-        w = torch.stack([(1 - fa) * (1 - fb), fa * (1 - fb), (1 - fa) * fb, fa * fb], dim=-1)
+        base = self.offsets[:, None] + ib.long() * self.n_a[:, None] + ia.long()
+        # corners (a, b) = (0, 0), (1, 0), (0, 1), (1, 1): one broadcast each for the rows
+        # and the bilinear weights, no stacks of four
+        idx = base[..., None] + self.corner_rows[:, None, :]
+        w = (_lerp_weights(cb - ib)[..., :, None] * _lerp_weights(ca - ia)[..., None, :]
+             ).flatten(-2)
         feats = [self.gather(self.plane_table, idx, w)]  # (G, N, F)
         if self.n_lines:
             cz = p[2:3] * self.scale_z[:, None]  # (L, N)
             iz = torch.clamp(cz.floor(), max=(self.n_z - 2).to(cz.dtype)[:, None]).clamp(min=0)
-            fz = cz - iz
             zb = self.z_off[:, None] + iz.long()
-            idx_z = torch.stack([zb, zb + 1], dim=-1)
-            w_z = torch.stack([1 - fz, fz], dim=-1)
-            feats.append(self.gather(self.line_table, idx_z, w_z))
-        # (N, (G + L) * F): per point, the features of each plane then of each line
-        return torch.cat(feats, dim=0).permute(1, 0, 2).reshape(points_m.shape[0], -1)
+            idx_z = zb[..., None] + torch.arange(2, device=zb.device)
+            feats.append(self.gather(self.line_table, idx_z, _lerp_weights(cz - iz)))
+        # (N, G + L, F) in one copy out of the plane-major gathers: per point, the
+        # features of each plane then of each line
+        return torch.cat([f.permute(1, 0, 2) for f in feats], dim=1).view(len(points_m), -1)
+
+
+def _lerp_weights(frac: torch.Tensor) -> torch.Tensor:
+    """Linear interpolation weights (..., 2) of the lower and upper neighbour."""
+    return torch.stack([1 - frac, frac], dim=-1)
 
 
 def _uniform(shape: tuple[int, int], scale: float, generator: torch.Generator) -> torch.Tensor:

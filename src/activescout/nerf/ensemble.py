@@ -78,7 +78,8 @@ class NerfEnsemble:
         self.fields = nn.ModuleList(
             Field(lo, hi, self.cfg.encoding, self.cfg.field,
                   torch.Generator().manual_seed(int(s)), bf16=self.cfg.trainer.bf16,
-                  sparse_grad=self.cfg.trainer.lazy_tables)
+                  # the trainer's optimisers take the tables' gradients sparse (optim.py)
+                  sparse_grad=True)
             for s in seeds[:-1]
         ).to(self.device)
         self.generator = torch.Generator().manual_seed(int(seeds[-1]))

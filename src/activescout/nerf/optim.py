@@ -1,4 +1,5 @@
-"""Adam that updates only the rows of a feature table that a step touched ("lazy" Adam).
+"""Adam for feature tables fed sparse gradients: over every entry (``TableAdam``) or over
+the rows a step touched only (``LazyAdam``).
 
 A training step of 1024 rays touches a few ten thousand rows of tables with millions
 of rows, and dense Adam zeroes and updates every row every step. With cpu-fine's 1 m
@@ -11,11 +12,18 @@ does too, but coalesces each sparse gradient by sorting it first, which costs as
 as the dense update here.
 
 Tables get sparse gradients from :class:`activescout.nerf.encoding.WeightedGather`
-(uncoalesced: one row index per gathered corner). ``step`` scatter-adds them into a
-persistent accumulator, finds the touched rows with one scan of a flag per row, and runs
+(uncoalesced: one row index per gathered corner). ``TableAdam`` adds them into a dense
+buffer kept across steps and runs torch's (fused) Adam on it, then zeroes the rows it
+added to: autograd's dense gradient was a fresh table-sized tensor every step, whose
+allocation, page faults and zeroing cost more than the scatter-add itself (13 % of a
+cpu-fast step, torch.profiler). ``LazyAdam`` scatter-adds them into a persistent
+accumulator, finds the touched rows with one scan of a flag per row, and runs
 Adam on those rows only; their moments and the step count used for bias correction are
 kept as in ``torch.optim.Adam`` (same state keys, so checkpoints load in either). Dense
 gradients (the MLP) get the ordinary Adam update on the whole tensor.
+
+Both take ``map_fn(fn, items)`` to run the per-table work (independent tables: the
+ensemble's MemberThreads runs them side by side); by default one after the other.
 """
 
 from __future__ import annotations
@@ -23,6 +31,63 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import torch
+from torch.optim.adam import adam
+
+
+def _in_turn(fn: Callable, items: list[tuple]) -> list:
+    return [fn(*item) for item in items]
+
+
+class TableAdam(torch.optim.Adam):
+    """``torch.optim.Adam`` (fused where asked) over every entry, the same update as with
+    dense table gradients, bit for bit: a table's sparse gradient is added into a dense
+    buffer kept across steps, which stands in as ``p.grad`` for the update and has the
+    rows added to zeroed after it (a few hundred thousand rows, not the whole table).
+    Each table's add, update and zeroing run as one ``map_fn`` item (side by side per
+    member: one thread each beats one update over all tables on two threads, whose
+    memory-bound kernels wait in OpenMP barriers); the other parameters then get
+    ``Adam.step``."""
+
+    def __init__(self, params, map_fn: Callable | None = None, **adam) -> None:
+        super().__init__(params, **adam)
+        self._dense: dict[torch.Tensor, torch.Tensor] = {}
+        self._map = map_fn or _in_turn
+
+    @torch.no_grad()
+    def step(self, closure=None):  # noqa: D102 - torch.optim.Optimizer's contract
+        tables = [(p, group) for group in self.param_groups for p in group["params"]
+                  if p.grad is not None and p.grad.is_sparse]
+        self._map(self._update_table, tables)
+        return super().step(closure)  # the parameters with dense gradients
+
+    def _update_table(self, p: torch.Tensor, group: dict) -> None:
+        if p not in self._dense:
+            self._dense[p] = torch.zeros_like(p)
+        dense = self._dense[p]
+        rows = p.grad._indices()[0]
+        dense.index_add_(0, rows, p.grad._values().to(dense.dtype))
+        p.grad = dense
+        try:
+            self._adam_on({**group, "params": [p]})
+        finally:
+            dense.index_fill_(0, rows, 0.0)
+            p.grad = None  # updated: ``Adam.step`` skips it
+
+    def _adam_on(self, group: dict) -> None:
+        """The body of ``torch.optim.Adam.step`` for one group."""
+        params, grads, exp_avgs, exp_avg_sqs, max_exp_avg_sqs, steps = [], [], [], [], [], []
+        has_complex = self._init_group(group, params, grads, exp_avgs, exp_avg_sqs,
+                                       max_exp_avg_sqs, steps)
+        beta1, beta2 = group["betas"]
+        adam(
+            params, grads, exp_avgs, exp_avg_sqs, max_exp_avg_sqs, steps,
+            amsgrad=group["amsgrad"], has_complex=has_complex, beta1=beta1, beta2=beta2,
+            lr=group["lr"], weight_decay=group["weight_decay"], eps=group["eps"],
+            maximize=group["maximize"], foreach=group["foreach"],
+            capturable=group["capturable"], differentiable=group["differentiable"],
+            fused=group["fused"], grad_scale=getattr(self, "grad_scale", None),
+            found_inf=getattr(self, "found_inf", None),
+            decoupled_weight_decay=group["decoupled_weight_decay"])
 
 
 class LazyAdam(torch.optim.Optimizer):
@@ -31,9 +96,7 @@ class LazyAdam(torch.optim.Optimizer):
         super().__init__(params, {"lr": lr, "betas": betas, "eps": eps})
         # per sparse parameter: (gradient accumulator, touched-row flags); zero between steps
         self._scratch: dict[torch.Tensor, tuple[torch.Tensor, torch.Tensor]] = {}
-        # ``map_fn(fn, items)`` runs the sparse updates (one per table, independent: the
-        # ensemble's MemberThreads runs them side by side); default: one after the other
-        self._map = map_fn or (lambda fn, items: [fn(*item) for item in items])
+        self._map = map_fn or _in_turn
 
     @torch.no_grad()
     def step(self, closure=None):  # noqa: D102 - torch.optim.Optimizer's contract

@@ -16,7 +16,7 @@ from activescout.nerf.buffer import ImageBuffer
 from activescout.nerf.config import NerfConfig
 from activescout.nerf.field import Field
 from activescout.nerf.occupancy import OccupancyGrid
-from activescout.nerf.optim import LazyAdam
+from activescout.nerf.optim import LazyAdam, TableAdam
 from activescout.nerf.renderer import composite
 from activescout.nerf.sampler import ray_box, training_intervals
 
@@ -28,8 +28,10 @@ class NonFiniteLossError(RuntimeError):
 def grads_finite(params: list[torch.Tensor]) -> bool:
     """Whether every gradient is finite: one sum per gradient, since a NaN or infinity
     anywhere makes its sum non-finite (a norm, or ``clip_grad_norm_``, also rescales
-    every gradient: three passes over the tables instead of one)."""
-    sums = [p.grad.sum() for p in params if p.grad is not None]
+    every gradient: three passes over the tables instead of one); of a table's sparse
+    gradient, the sum of the gathered rows' values (not of a table-sized tensor)."""
+    sums = [(p.grad._values() if p.grad.is_sparse else p.grad).sum() for p in params
+            if p.grad is not None]
     return bool(torch.isfinite(torch.stack(sums).sum())) if sums else True
 
 
@@ -100,7 +102,8 @@ class Trainer:
                 map_fn=self.members.map)
         else:
             fused = tc.fused_adam and device.type in ("cpu", "cuda")
-            self.optimizer = torch.optim.Adam(groups, betas=tc.betas, eps=tc.eps, fused=fused)
+            self.optimizer = TableAdam(groups, betas=tc.betas, eps=tc.eps, fused=fused,
+                                       map_fn=self.members.map)
         self.step_count = 0
         self.rgb_ema: float | None = None
         self.depth_ema: float | None = None
