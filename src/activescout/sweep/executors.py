@@ -15,8 +15,10 @@ from __future__ import annotations
 
 import faulthandler
 import multiprocessing
+import multiprocessing.connection
 import os
 import signal
+import time
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Protocol
@@ -127,9 +129,7 @@ class LocalExecutor:
             return self._explained[1]
         died = []
         for pid, process in list(self._workers.items()):
-            if process.exitcode is None:
-                process.join(timeout=1.0)  # the pool may not have reaped it yet
-            code = process.exitcode
+            code = _exit_code(process)
             if code is None:
                 continue
             del self._workers[pid]  # explained once
@@ -149,6 +149,20 @@ class LocalExecutor:
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)
         _set_env(self._saved_env)
+
+
+def _exit_code(process: multiprocessing.process.BaseProcess, timeout_s: float = 1.0
+               ) -> int | None:
+    """A worker's exit code, or None while it runs. The pool's own thread reaps dead
+    workers too, and reaping and recording the code are two steps: a look in between
+    finds neither (``waitpid`` says no such child, ``exitcode`` is still None), which
+    under load left a hard death unexplained. So look again until the code is there."""
+    process.join(timeout=timeout_s)
+    ended = bool(multiprocessing.connection.wait([process.sentinel], timeout=0))
+    deadline = time.monotonic() + timeout_s
+    while ended and process.exitcode is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return process.exitcode
 
 
 def _init_worker() -> None:
