@@ -26,8 +26,8 @@ class WeightedGather(torch.autograd.Function):
     """``out[n, g] = sum_j w[n, g, j] * table[idx[n, g, j]]``: interpolation of every level
     and corner in one gather. The table's gradient is one scatter-add into a dense
     tensor, or with ``sparse`` the uncoalesced sparse tensor of the same sum (one row per
-    gathered corner), which :class:`activescout.nerf.optim.LazyAdam` adds up itself: no
-    table-sized tensor to zero per step."""
+    gathered corner), which the trainer's optimisers (:mod:`activescout.nerf.optim`) add
+    up themselves: no table-sized tensor to allocate and zero per step."""
 
     @staticmethod
     def forward(ctx, table: torch.Tensor, idx: torch.Tensor, w: torch.Tensor,
@@ -62,8 +62,8 @@ class WeightedGather(torch.autograd.Function):
 class Encoding(nn.Module):
     """Base class: a scene box in metres and an output width.
 
-    ``sparse_grad``: the fused encodings give their tables sparse gradients (for
-    :class:`activescout.nerf.optim.LazyAdam`); set by the field from the trainer config.
+    ``sparse_grad``: the fused encodings give their tables sparse gradients (for the
+    optimisers of :mod:`activescout.nerf.optim`); the ensemble sets it.
     """
 
     out_dim: int

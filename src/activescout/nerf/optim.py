@@ -2,11 +2,12 @@
 the rows a step touched only (``LazyAdam``).
 
 A training step of 1024 rays touches a few ten thousand rows of tables with millions
-of rows, and dense Adam zeroes and updates every row every step. With cpu-fine's 1 m
-planes (48.5 M entries) that made a step 2.6x dearer; lazily it costs what cpu-fast's
-12.4 M-entry step costs with dense fused Adam (``python bench/bench_nerf.py --part
-throughput`` measures both in one run). On cpu-fast's own tables it gains little and at
-4096 rays loses (the row gathers grow with the batch), so cpu-fast keeps dense Adam.
+of rows (cpu-fast on philly_cc: ~33 k of 770 k rows per member), and dense Adam updates
+every row every step. With cpu-fine's 1 m planes (48.5 M entries) that made a step 2.6x
+dearer; lazily it costs about what cpu-fast's 12.4 M-entry step costs with dense fused
+Adam (``python bench/bench_nerf.py --part throughput`` measures both in one run). On
+cpu-fast's own tables it gains little (its row gathers and scatters miss the cache about
+as long as the dense update streams), so cpu-fast keeps dense Adam.
 Instant-NGP's optimiser skips untouched entries the same way; ``torch.optim.SparseAdam``
 does too, but coalesces each sparse gradient by sorting it first, which costs as much
 as the dense update here.
@@ -16,7 +17,8 @@ Tables get sparse gradients from :class:`activescout.nerf.encoding.WeightedGathe
 buffer kept across steps and runs torch's (fused) Adam on it, then zeroes the rows it
 added to: autograd's dense gradient was a fresh table-sized tensor every step, whose
 allocation, page faults and zeroing cost more than the scatter-add itself (13 % of a
-cpu-fast step, torch.profiler). ``LazyAdam`` scatter-adds them into a persistent
+cpu-fast step on one thread, torch.profiler), and the finiteness check summed the whole
+table where the gathered rows' values suffice. ``LazyAdam`` scatter-adds them into a persistent
 accumulator, finds the touched rows with one scan of a flag per row, and runs
 Adam on those rows only; their moments and the step count used for bias correction are
 kept as in ``torch.optim.Adam`` (same state keys, so checkpoints load in either). Dense
