@@ -105,3 +105,36 @@ def test_nyc_stuyvesant_town_heights(bundled):
     # (35-50 m); most NYC buildings carry a surveyed height tag
     assert np.sum((heights > 35) & (heights < 50)) >= 100
     assert city.metadata["heights_tagged"] > 0.8 * len(city.buildings)
+
+
+def test_a_bundled_cache_of_another_version_is_rebuilt_on_load(bundled, monkeypatch):
+    import json
+
+    from activescout.maps.city import CACHE_VERSION, META_FILE
+    from activescout.maps.store import load_city
+
+    built, city, _ = bundled["nyc_stuy"]
+    monkeypatch.setenv("ACTIVESCOUT_MAPS_DIR", str(built.folder.parent))
+    meta_path = built.folder / META_FILE
+    meta = json.loads(meta_path.read_text())
+    meta["cache_version"], meta["built_at"] = CACHE_VERSION - 1, "an older build"
+    meta_path.write_text(json.dumps(meta))
+    reloaded = load_city("nyc_stuy")
+    rebuilt = json.loads(meta_path.read_text())
+    assert rebuilt["cache_version"] == CACHE_VERSION and rebuilt["built_at"] != "an older build"
+    assert len(reloaded.buildings) == len(city.buildings)
+
+
+def test_a_fetched_cache_of_another_version_is_refused_with_the_fix(bundled, tmp_path):
+    import json
+
+    from activescout.maps.city import CACHE_VERSION, META_FILE
+
+    built, _, _ = bundled["philly_cc"]
+    copy = tmp_path / "my_city"
+    shutil.copytree(built.folder, copy)
+    meta = json.loads((copy / META_FILE).read_text())
+    meta["cache_version"] = CACHE_VERSION - 1
+    (copy / META_FILE).write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match="fetch-map my_city --force"):
+        load_city_dir(copy)

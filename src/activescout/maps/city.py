@@ -26,8 +26,12 @@ from activescout.maps.grid import FilterGrid, ground_graph
 from activescout.maps.mesh import city_mesh
 from activescout.maps.scene import SceneParams
 
-#: Version of the on-disk cache layout; a cache of another version is rebuilt.
-CACHE_VERSION = 1
+#: Version of the on-disk cache: bump it whenever what a build writes changes (layout
+#: or content), so older caches are not read as if current. A bundled scene's cache of
+#: another version is rebuilt on load; a fetched map's is refused with the fix.
+#: 2: remainder slivers dropped from the mesh (a cache built before read as version 1
+#: and gave other images, so NeRF runs differed between old and fresh checkouts).
+CACHE_VERSION = 2
 HEIGHT_RASTER_M = 2.0  # resolution of the free-space height field
 ATTRIBUTION = (
     "Map data (c) OpenStreetMap contributors, available under the Open Database License "
@@ -243,6 +247,12 @@ def _city_arrays(city: CityMap) -> dict[str, np.ndarray]:
         "height_origin_m": np.array(city.heights.origin_m),
         "height_res_m": np.array(city.heights.resolution_m),
     }
+
+
+def cache_is_current(folder: Path) -> bool:
+    """Whether ``folder`` holds a cache this version of activescout reads."""
+    meta = json.loads((Path(folder) / META_FILE).read_text())
+    return meta.get("cache_version") == CACHE_VERSION
 
 
 def load_city_dir(folder: Path) -> CityMap:

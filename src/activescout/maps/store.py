@@ -6,7 +6,7 @@ import os
 from functools import cache
 from pathlib import Path
 
-from activescout.maps.city import META_FILE, CityMap, load_city_dir
+from activescout.maps.city import META_FILE, CityMap, cache_is_current, load_city_dir
 from activescout.maps.scene import SceneParams, load_bundled_scenes
 
 MAPS_ENV = "ACTIVESCOUT_MAPS_DIR"
@@ -44,14 +44,16 @@ def available_maps() -> list[str]:
 
 
 def load_city(name: str) -> CityMap:
-    """Load a built map; a bundled scene that is not built yet is built first (once)."""
+    """Load a built map; a bundled scene that is not built yet, or was built by a version
+    whose cache differs (``CACHE_VERSION``), is built first (once)."""
     folder = maps_dir() / name
-    if (folder / META_FILE).exists():
+    built = (folder / META_FILE).exists()
+    if built and (name not in bundled_scenes() or cache_is_current(folder)):
         return load_city_dir(folder)
     if name in bundled_scenes():
         from activescout.maps.pipeline import fetch_bundled
 
-        fetch_bundled(name)
+        fetch_bundled(name, force=built)
         return load_city_dir(folder)
     raise KeyError(
         f"unknown map {name!r}; available: {', '.join(available_maps()) or 'none'} "
