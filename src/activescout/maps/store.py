@@ -43,17 +43,23 @@ def available_maps() -> list[str]:
     return sorted(set(built_maps()) | set(bundled_scenes()))
 
 
-def load_city(name: str) -> CityMap:
-    """Load a built map; a bundled scene that is not built yet, or was built by a version
-    whose cache differs (``CACHE_VERSION``), is built first (once)."""
+def needs_build(name: str) -> bool:
+    """Whether ``name`` is a bundled scene that is not built, or was built by a version
+    whose cache differs (``CACHE_VERSION``): `load_city` builds it first."""
     folder = maps_dir() / name
-    built = (folder / META_FILE).exists()
-    if built and (name not in bundled_scenes() or cache_is_current(folder)):
-        return load_city_dir(folder)
-    if name in bundled_scenes():
+    return name in bundled_scenes() and not (
+        (folder / META_FILE).exists() and cache_is_current(folder))
+
+
+def load_city(name: str) -> CityMap:
+    """Load a built map; a bundled scene that `needs_build` is built first (once)."""
+    folder = maps_dir() / name
+    if needs_build(name):
         from activescout.maps.pipeline import fetch_bundled
 
-        fetch_bundled(name, force=built)
+        fetch_bundled(name, force=(folder / META_FILE).exists())
+        return load_city_dir(folder)
+    if (folder / META_FILE).exists():
         return load_city_dir(folder)
     raise KeyError(
         f"unknown map {name!r}; available: {', '.join(available_maps()) or 'none'} "

@@ -268,12 +268,12 @@ class _Manifest:
 
 
 def prepare_maps(names: tuple[str, ...], log: Callable[[str], None] | None = None) -> None:
-    """Build the bundled maps the sweep names that are not built yet, once, here: the
-    workers only load them (building the same map in several workers at once would
-    repeat the work)."""
-    from activescout.maps.store import built_maps, load_city
+    """Build the bundled maps the sweep names that are not built yet (or whose cache is
+    of another version), once, here: the workers only load them (building the same map
+    in several workers at once would repeat the work and race on its folder)."""
+    from activescout.maps.store import built_maps, load_city, needs_build
 
-    missing = [name for name in names if name not in built_maps()]
+    missing = [name for name in names if name not in built_maps() or needs_build(name)]
     for name in missing:
         if log:
             log(f"building map {name} (once) ...")
