@@ -54,14 +54,14 @@ def needs_build(name: str) -> bool:
 def load_city(name: str) -> CityMap:
     """Load a built map; a bundled scene that `needs_build` is built first (once)."""
     folder = maps_dir() / name
+    built = (folder / META_FILE).exists()
     if needs_build(name):
         from activescout.maps.pipeline import fetch_bundled
 
-        fetch_bundled(name, force=(folder / META_FILE).exists())
-        return load_city_dir(folder)
-    if (folder / META_FILE).exists():
-        return load_city_dir(folder)
-    raise KeyError(
-        f"unknown map {name!r}; available: {', '.join(available_maps()) or 'none'} "
-        f"(build one with `activescout fetch-map`)"
-    )
+        fetch_bundled(name, force=built)
+    elif not built:
+        raise KeyError(
+            f"unknown map {name!r}; available: {', '.join(available_maps()) or 'none'} "
+            f"(build one with `activescout fetch-map`)"
+        )
+    return load_city_dir(folder)

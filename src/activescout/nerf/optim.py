@@ -40,6 +40,17 @@ def _in_turn(fn: Callable, items: list[tuple]) -> list:
     return [fn(*item) for item in items]
 
 
+def _add_sparse_grad(buffers: dict[torch.Tensor, torch.Tensor], p: torch.Tensor
+                     ) -> tuple[torch.Tensor, torch.Tensor]:
+    """``p``'s sparse gradient added into its dense buffer (made on first use, kept
+    across steps, zero between them): the buffer and the rows added to (with repeats)."""
+    if p not in buffers:
+        buffers[p] = torch.zeros_like(p)
+    dense, rows = buffers[p], p.grad._indices()[0]
+    dense.index_add_(0, rows, p.grad._values().to(dense.dtype))
+    return dense, rows
+
+
 class TableAdam(torch.optim.Adam):
     """``torch.optim.Adam`` (fused where asked) over every entry, the same update as with
     dense table gradients, bit for bit: a table's sparse gradient is added into a dense
@@ -63,11 +74,7 @@ class TableAdam(torch.optim.Adam):
         return super().step(closure)  # the parameters with dense gradients
 
     def _update_table(self, p: torch.Tensor, group: dict) -> None:
-        if p not in self._dense:
-            self._dense[p] = torch.zeros_like(p)
-        dense = self._dense[p]
-        rows = p.grad._indices()[0]
-        dense.index_add_(0, rows, p.grad._values().to(dense.dtype))
+        dense, rows = _add_sparse_grad(self._dense, p)
         p.grad = dense
         try:
             self._adam_on({**group, "params": [p]})
@@ -96,8 +103,9 @@ class LazyAdam(torch.optim.Optimizer):
     def __init__(self, params, lr: float = 1e-3, betas: tuple[float, float] = (0.9, 0.999),
                  eps: float = 1e-8, map_fn: Callable | None = None) -> None:
         super().__init__(params, {"lr": lr, "betas": betas, "eps": eps})
-        # per sparse parameter: (gradient accumulator, touched-row flags); zero between steps
-        self._scratch: dict[torch.Tensor, tuple[torch.Tensor, torch.Tensor]] = {}
+        # per sparse parameter: gradient accumulator and touched-row flags, zero between steps
+        self._acc: dict[torch.Tensor, torch.Tensor] = {}
+        self._touched: dict[torch.Tensor, torch.Tensor] = {}
         self._map = map_fn or _in_turn
 
     @torch.no_grad()
@@ -133,12 +141,10 @@ class LazyAdam(torch.optim.Optimizer):
 
     def _touched_rows(self, p: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The rows the sparse gradient of ``p`` touched, and their summed gradients."""
-        if p not in self._scratch:
-            self._scratch[p] = (torch.zeros_like(p),
-                                torch.zeros(p.shape[0], dtype=torch.bool, device=p.device))
-        acc, touched = self._scratch[p]
-        index, values = p.grad._indices()[0], p.grad._values()
-        acc.index_add_(0, index, values.to(acc.dtype))
+        acc, index = _add_sparse_grad(self._acc, p)
+        if p not in self._touched:
+            self._touched[p] = torch.zeros(p.shape[0], dtype=torch.bool, device=p.device)
+        touched = self._touched[p]
         touched.index_fill_(0, index, True)
         rows = touched.nonzero().squeeze(1)
         grad = acc.index_select(0, rows)
