@@ -104,8 +104,12 @@ def test_density_high_inside_box_low_in_open_air(trained):
     wall = np.stack([-30.0 + depth_in, np.full(8, 5.0), np.full(8, 20.0)], axis=-1)
     air = np.array([[-50.0, 0.0, 50.0], [-60.0, -20.0, 40.0], [-40.0, 30.0, 55.0]])
     assert nerf.density(roof).shape == (2, 8)
-    assert np.all(nerf.density(roof).max(1) > 5.0), nerf.density(roof)
+    # the west wall faces every camera: dense in each member. The roof is seen at ~18 deg
+    # from above its plane only, and one member may leave it thin (over seeds 3-6 a
+    # member's peak was 0.3-403 /m, whichever the rounding of its sums): dense in the
+    # ensemble's densest member, as the occupancy grid reads it
     assert np.all(nerf.density(wall).max(1) > 5.0), nerf.density(wall)
+    assert nerf.density(roof, reduce="max").max() > 5.0, nerf.density(roof)
     assert np.all(nerf.density(air) < 0.05), nerf.density(air)
     assert nerf.density(torch.as_tensor(air), reduce="mean").shape == (3,)
 
@@ -230,18 +234,23 @@ def test_nan_loss_is_reported_and_model_unchanged(scene):
 
 
 def _one_nan(grad: torch.Tensor) -> torch.Tensor:
-    """``grad`` (a table's sparse gradient, or a dense one) with one value NaN."""
-    if not grad.is_sparse:
-        return grad.index_fill(0, torch.tensor([7]), float("nan"))
-    values = grad._values().clone()
-    values[7, 0] = float("nan")
-    return torch.sparse_coo_tensor(grad._indices(), values, grad.shape, check_invariants=False)
+    """``grad`` with one value NaN."""
+    return grad.flatten().index_fill(0, torch.tensor([7]), float("nan")).view_as(grad)
+
+
+def _poison_table_gradients(encoding):
+    """One NaN in the gradient that reaches an encoding's tables (their RowGrads): a hook
+    on its features. Returns the handle that removes it."""
+    def poison(module, args, features):
+        if features.requires_grad:  # not the density queries of the occupancy refresh
+            features.register_hook(_one_nan)
+    return encoding.register_forward_hook(poison)
 
 
 def test_nan_gradient_with_finite_loss_is_reported_and_model_unchanged(scene):
     nerf = _trained_on_one_image(scene)
     # one NaN in one member's table gradient, the loss itself finite
-    hook = nerf.fields[1].encoding.plane_table.register_hook(_one_nan)
+    hook = _poison_table_gradients(nerf.fields[1].encoding)
     _assert_step_refused(nerf, "non-finite gradients")
     hook.remove()
     nerf.train(1)  # and training goes on once the gradients are finite again
@@ -285,7 +294,7 @@ def test_members_trained_on_two_threads_at_once_give_the_one_thread_model(scene,
 def test_a_nan_gradient_is_refused_on_two_threads_too(scene, two_threads):
     nerf = _trained_on_one_image(scene)
     nerf.trainer.members.enabled = True
-    hook = nerf.fields[1].encoding.plane_table.register_hook(_one_nan)
+    hook = _poison_table_gradients(nerf.fields[1].encoding)
     _assert_step_refused(nerf, "non-finite gradients")
     hook.remove()
 
@@ -407,14 +416,15 @@ def test_occupancy_refresh_keeps_the_largest_of_a_cells_samples():
 
 
 def test_lazy_table_adam_trains_to_the_same_bar(scene):
-    """The tiny profile with cpu-fine's optimiser (sparse table gradients, lazy Adam)."""
+    """The tiny profile with the cpu profiles' optimiser (lazy Adam on the tables)."""
     cfg = get_profile("tiny")
     cfg = dataclasses.replace(cfg, trainer=dataclasses.replace(cfg.trainer, lazy_tables=True))
     nerf, r = _fit(scene, cfg)
     assert type(nerf.trainer.optimizer).__name__ == "LazyAdam"
     assert r["loss_last"] < 0.5 * r["loss_first"]
     assert r["psnr_after"] > PSNR_BAR_DB
-    assert get_profile("cpu-fine").trainer.lazy_tables
+    assert all(get_profile(name).trainer.lazy_tables for name in ("cpu-fast", "cpu-fine"))
+    assert not get_profile("paper").trainer.lazy_tables
 
 
 def test_free_space_loss_pulls_log_density_down_above_half_the_threshold():

@@ -112,9 +112,11 @@ class TrainerConfig:
     free_space_points: int = 2048
     free_space_weight: float = 0.3
     bf16: bool = True  # autocast of the MLP (AMX-BF16 on this CPU, tensor cores on GPU)
-    # tables: sparse gradients and Adam on the touched rows only (nerf/optim.py); the MLP
-    # gets plain Adam from the same optimiser. False: torch's Adam over every parameter
-    lazy_tables: bool = False
+    # tables: Adam on the rows a step touched only (nerf/optim.py LazyAdam; the MLP gets
+    # plain Adam from the same optimiser). On cpu-fast's tables 1.2x per step on both
+    # cores and no less PSNR within 30 s (nerf/README.md). False: torch's Adam over
+    # every entry (TableAdam)
+    lazy_tables: bool = True
     fused_adam: bool = True  # torch's fused Adam kernel when lazy_tables is False
 
 
@@ -164,15 +166,14 @@ def _profiles() -> dict[str, NerfConfig]:
         encoding=EncodingConfig(kind="hash"),
         sampler=SamplerConfig(surface_samples=8, free_samples=16, fine_step_m=0.5,
                               fine_keep=48),
-        # Instant-NGP's / nerfstudio's optimiser settings
-        trainer=TrainerConfig(rays_per_batch=4096, lr=1e-2, lr_mlp=3e-3),
+        # Instant-NGP's / nerfstudio's optimiser settings (dense Adam over the tables)
+        trainer=TrainerConfig(rays_per_batch=4096, lr=1e-2, lr_mlp=3e-3, lazy_tables=False),
     )
     # cpu-fast with 1 m texels on the finest xy plane (a fifth level): 4x the table rows,
-    # which only lazy Adam keeps at cpu-fast's cost per step (nerf/README.md, "Measured")
+    # which lazy Adam keeps at about cpu-fast's cost per step (nerf/README.md, "Measured")
     cpu_fine = NerfConfig(
         name="cpu-fine",
         encoding=EncodingConfig(plane_levels=5, plane_finest_m=1.0),
-        trainer=TrainerConfig(lazy_tables=True),
     )
     tiny = NerfConfig(
         name="tiny",
@@ -184,7 +185,8 @@ def _profiles() -> dict[str, NerfConfig]:
         sampler=SamplerConfig(occ_cell_m=2.0, coarse_step_m=4.0, fine_step_m=0.5,
                               fine_keep=24, surface_margin_m=1.0, occ_update_every=10,
                               occ_update_cells=32768),
-        trainer=TrainerConfig(rays_per_batch=1024, recent_images=4, lr=1e-2, lr_mlp=3e-3),
+        trainer=TrainerConfig(rays_per_batch=1024, recent_images=4, lr=1e-2, lr_mlp=3e-3,
+                              lazy_tables=False),
     )
     return {p.name: p for p in (cpu_fast, cpu_fine, paper, tiny)}
 
@@ -193,8 +195,8 @@ PROFILES = _profiles()
 
 
 def get_profile(name: str) -> NerfConfig:
-    """The named profile: ``cpu-fast`` (default on CPU), ``cpu-fine`` (1 m texels, lazy
-    Adam: sharper at the same cost per step, 4x the memory), ``paper`` (the paper's
+    """The named profile: ``cpu-fast`` (default on CPU), ``cpu-fine`` (1 m texels:
+    sharper at about the same cost per step, 4x the memory), ``paper`` (the paper's
     settings: hash grid, 4000 steps per phase, 320 x 320) or ``tiny`` (unit tests)."""
     if name not in PROFILES:
         raise UserError(f"unknown NeRF profile {name!r}; choose one of {', '.join(PROFILES)}")

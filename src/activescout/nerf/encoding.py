@@ -1,8 +1,8 @@
 """Positional encodings of points in the scene box: feature planes, hash grids.
 
 All encodings map points in metres (N, 3) to features (N, out_dim). The fast ones
-gather every level in one call of :class:`WeightedGather`: one ``index_select`` for
-the forward pass and one ``index_add_`` for the backward pass, whatever the number of
+gather every level in one call of :class:`WeightedGather`: one ``embedding_bag`` for
+the forward pass and one scatter-add for the backward pass, whatever the number of
 levels and corners. On a 2-core CPU those two memory-bound calls are most of the cost
 of an encoding, so fusing levels (not a Python loop of small gathers, each with its
 own autograd node and scatter) is where the speed comes from.
@@ -17,21 +17,22 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from activescout.nerf import kernels
 from activescout.nerf.config import EncodingConfig
+from activescout.nerf.rowgrad import RowGrad, on_cpu
 
 _PRIMES = (1, 2654435761, 805459861)
 
 
 class WeightedGather(torch.autograd.Function):
     """``out[n, g] = sum_j w[n, g, j] * table[idx[n, g, j]]``: interpolation of every level
-    and corner in one gather. The table's gradient is one scatter-add into a dense
-    tensor, or with ``sparse`` the uncoalesced sparse tensor of the same sum (one row per
-    gathered corner), which the trainer's optimisers (:mod:`activescout.nerf.optim`) add
-    up themselves: no table-sized tensor to allocate and zero per step."""
+    and corner in one gather. The table's gradient goes into its ``RowGrad`` where one is
+    given (:mod:`activescout.nerf.rowgrad`: added straight into a buffer the optimiser
+    reads, the table gets no ``.grad``), else it is an ordinary dense gradient."""
 
     @staticmethod
     def forward(ctx, table: torch.Tensor, idx: torch.Tensor, w: torch.Tensor,
-                sparse: bool = False) -> torch.Tensor:
+                row_grad: RowGrad | None = None) -> torch.Tensor:
         # embedding_bag with per-sample weights is the gather and the weighted sum in one
         # kernel (fbgemm on CPU): ~3x faster than index_select then multiply and sum
         corners = idx.shape[-1]
@@ -39,50 +40,53 @@ class WeightedGather(torch.autograd.Function):
                               per_sample_weights=w.reshape(-1, corners).to(table.dtype))
         ctx.save_for_backward(idx, w)
         ctx.table_shape = table.shape
-        ctx.sparse = sparse
+        ctx.row_grad = row_grad
         return out.view(*idx.shape[:-1], table.shape[1])
 
     @staticmethod
     def backward(ctx, grad_out: torch.Tensor):
         idx, w = ctx.saved_tensors
+        if ctx.row_grad is not None:
+            ctx.row_grad.add(idx, w, grad_out)
+            return None, None, None, None
         # the caller's features are a permuted view (point-major out of plane-major
         # gathers): a contiguous gradient first keeps the product below contiguous, so
         # the reshape for the scatter is a view and not a second copy (~1.5x backward)
         src = grad_out.contiguous().unsqueeze(-2) * w.unsqueeze(-1)
-        src = src.reshape(-1, ctx.table_shape[1])
-        if ctx.sparse:
-            grad = torch.sparse_coo_tensor(idx.reshape(1, -1), src, ctx.table_shape,
-                                           check_invariants=False)
-            return grad, None, None, None
         grad = torch.zeros(ctx.table_shape, dtype=src.dtype, device=src.device)
-        grad.index_add_(0, idx.reshape(-1), src)
+        grad.index_add_(0, idx.reshape(-1), src.reshape(-1, ctx.table_shape[1]))
         return grad, None, None, None
 
 
 class Encoding(nn.Module):
     """Base class: a scene box in metres and an output width.
 
-    ``sparse_grad``: the fused encodings give their tables sparse gradients (for the
-    optimisers of :mod:`activescout.nerf.optim`); the ensemble sets it.
+    :meth:`use_row_grads` makes the fused encodings put their tables' gradients into
+    ``RowGrad`` buffers (for the optimisers of :mod:`activescout.nerf.optim`); the
+    ensemble does.
     """
 
     out_dim: int
-    sparse_grad: bool = False
 
     def __init__(self, lo_m: np.ndarray, hi_m: np.ndarray) -> None:
         super().__init__()
         self.register_buffer("lo_m", torch.as_tensor(np.asarray(lo_m), dtype=torch.float32))
         self.register_buffer("hi_m", torch.as_tensor(np.asarray(hi_m), dtype=torch.float32))
+        self.row_grads: dict[nn.Parameter, RowGrad] = {}
+
+    def use_row_grads(self) -> dict[nn.Parameter, RowGrad]:
+        """Each table's ``RowGrad`` (made on the first call): from now on the tables'
+        gradients go there."""
+        if not self.row_grads:
+            self.row_grads = {p: RowGrad(p) for p in self.parameters()}
+        return self.row_grads
 
     @property
     def extent_m(self) -> np.ndarray:
         return (self.hi_m - self.lo_m).cpu().numpy().astype(np.float64)
 
     def gather(self, table: torch.Tensor, idx: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
-        # a table with fewer rows than the gathered corners has a smaller dense gradient
-        # than a sparse one (the z lines: ~600 rows, 16k corners a step)
-        sparse = self.sparse_grad and table.shape[0] > idx.numel()
-        return WeightedGather.apply(table, idx, w, sparse)
+        return WeightedGather.apply(table, idx, w, self.row_grads.get(table))
 
     def local(self, points_m: torch.Tensor) -> torch.Tensor:
         """Points relative to the box corner, clamped into the box (NaN to the corner, so a
@@ -150,19 +154,31 @@ class PlaneEncoding(Encoding):
         self.out_dim = f * (self.n_planes + self.n_lines)
 
     def forward(self, points_m: torch.Tensor) -> torch.Tensor:
+        local = self.local(points_m)
+        if on_cpu(local, self.plane_table, self.line_table):
+            return PlaneKernels.apply(self.plane_table, self.line_table, local.contiguous(),
+                                      self)
+        return self._forward_torch(local)
+
+    def geometry(self) -> tuple[np.ndarray, ...]:
+        """The planes' and lines' layout, as the CPU kernels take it."""
+        return tuple(t.numpy() for t in (self.axes_a, self.axes_b, self.scale_a,
+                                          self.scale_b, self.n_a, self.n_b, self.offsets,
+                                          self.scale_z, self.n_z, self.z_off))
+
+    def _forward_torch(self, local: torch.Tensor) -> torch.Tensor:
+        """The encoding in whole-tensor torch operations (other devices than the CPU)."""
         # plane-major layout (G, N, corners): the backward scatter-add then walks one
         # table after the other over spatially sorted points (2x faster than point-major)
-        p = self.local(points_m).T  # (3, N)
+        p = local.T  # (3, N)
         ca = p[self.axes_a] * self.scale_a[:, None]  # (G, N) in texels
         cb = p[self.axes_b] * self.scale_b[:, None]
         ia = torch.clamp(ca.floor(), max=(self.n_a - 2).to(ca.dtype)[:, None]).clamp(min=0)
         ib = torch.clamp(cb.floor(), max=(self.n_b - 2).to(cb.dtype)[:, None]).clamp(min=0)
         base = self.offsets[:, None] + ib.long() * self.n_a[:, None] + ia.long()
-        # corners (a, b) = (0, 0), (1, 0), (0, 1), (1, 1): one broadcast each for the rows
-        # and the bilinear weights, no stacks of four
+        # corners (a, b) = (0, 0), (1, 0), (0, 1), (1, 1)
         idx = base[..., None] + self.corner_rows[:, None, :]
-        w = (_lerp_weights(cb - ib)[..., :, None] * _lerp_weights(ca - ia)[..., None, :]
-             ).flatten(-2)
+        w = _bilinear_weights(ca - ia, cb - ib)
         feats = [self.gather(self.plane_table, idx, w)]  # (G, N, F)
         if self.n_lines:
             cz = p[2:3] * self.scale_z[:, None]  # (L, N)
@@ -172,7 +188,50 @@ class PlaneEncoding(Encoding):
             feats.append(self.gather(self.line_table, idx_z, _lerp_weights(cz - iz)))
         # (N, G + L, F) in one copy out of the plane-major gathers: per point, the
         # features of each plane then of each line
-        return torch.cat([f.permute(1, 0, 2) for f in feats], dim=1).view(len(points_m), -1)
+        return torch.cat([f.permute(1, 0, 2) for f in feats], dim=1).view(len(local), -1)
+
+
+class PlaneKernels(torch.autograd.Function):
+    """:class:`PlaneEncoding` on CPU: the fused kernels of :mod:`activescout.nerf.kernels`
+    (the same rows and weights as its torch path; 3-4x faster per pass on philly_cc).
+    The tables' gradients go into their ``RowGrad`` where the encoding has them, else
+    they are ordinary dense gradients."""
+
+    @staticmethod
+    def forward(ctx, plane_table: torch.Tensor, line_table: torch.Tensor,
+                local: torch.Tensor, enc: PlaneEncoding) -> torch.Tensor:
+        out = torch.empty(len(local), enc.n_planes + enc.n_lines, plane_table.shape[1])
+        kernels.plane_features(local.numpy(), *enc.geometry(), plane_table.detach().numpy(),
+                               line_table.detach().numpy(), out.numpy())
+        ctx.save_for_backward(local)
+        ctx.enc = enc
+        return out.view(len(local), -1)
+
+    @staticmethod
+    def backward(ctx, grad_out: torch.Tensor):
+        (local,) = ctx.saved_tensors
+        enc = ctx.enc
+        grad = grad_out.float().contiguous().view(len(local), enc.n_planes + enc.n_lines, -1)
+        targets, dense = [], []
+        for table in (enc.plane_table, enc.line_table):
+            row_grad = enc.row_grads.get(table)
+            if row_grad is not None:
+                targets += row_grad.open(grad)
+                dense.append(None)
+            else:
+                dense.append(torch.zeros_like(table))
+                targets += [dense[-1], torch.zeros(table.shape[0], dtype=torch.uint8)]
+        kernels.plane_scatter(local.numpy(), *enc.geometry(), grad.numpy(),
+                              *(t.numpy() for t in targets))
+        return dense[0], dense[1], None, None
+
+
+def _bilinear_weights(frac_a: torch.Tensor, frac_b: torch.Tensor) -> torch.Tensor:
+    """Bilinear weights (..., 4) of the corners (a, b) = (0, 0), (1, 0), (0, 1), (1, 1).
+    Four products of whole tensors, then one stack: an outer product of the two
+    (..., 2) linear weights broadcasts over dimensions 2 wide, which runs ~3x slower."""
+    low_a, low_b = 1 - frac_a, 1 - frac_b
+    return torch.stack([low_b * low_a, low_b * frac_a, frac_b * low_a, frac_b * frac_a], -1)
 
 
 def _lerp_weights(frac: torch.Tensor) -> torch.Tensor:

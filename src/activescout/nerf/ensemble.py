@@ -77,9 +77,7 @@ class NerfEnsemble:
         seeds = self.rng.integers(0, 2**62, size=self.cfg.members + 1)
         self.fields = nn.ModuleList(
             Field(lo, hi, self.cfg.encoding, self.cfg.field,
-                  torch.Generator().manual_seed(int(s)), bf16=self.cfg.trainer.bf16,
-                  # the trainer's optimisers take the tables' gradients sparse (optim.py)
-                  sparse_grad=True)
+                  torch.Generator().manual_seed(int(s)), bf16=self.cfg.trainer.bf16)
             for s in seeds[:-1]
         ).to(self.device)
         self.generator = torch.Generator().manual_seed(int(seeds[-1]))

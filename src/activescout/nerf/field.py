@@ -18,11 +18,9 @@ class Field(nn.Module):
     """
 
     def __init__(self, lo_m: np.ndarray, hi_m: np.ndarray, enc: EncodingConfig,
-                 cfg: FieldConfig, generator: torch.Generator, bf16: bool = True,
-                 sparse_grad: bool = False) -> None:
+                 cfg: FieldConfig, generator: torch.Generator, bf16: bool = True) -> None:
         super().__init__()
         self.encoding = make_encoding(lo_m, hi_m, enc, generator)
-        self.encoding.sparse_grad = sparse_grad
         layers: list[nn.Module] = []
         width = self.encoding.out_dim
         for _ in range(cfg.hidden_layers):

@@ -18,6 +18,7 @@ from activescout.nerf.field import Field
 from activescout.nerf.occupancy import OccupancyGrid
 from activescout.nerf.optim import LazyAdam, TableAdam
 from activescout.nerf.renderer import composite
+from activescout.nerf.rowgrad import RowGrad
 from activescout.nerf.sampler import ray_box, training_intervals
 
 
@@ -25,14 +26,14 @@ class NonFiniteLossError(RuntimeError):
     """A training step produced NaN or infinity; the step was not applied."""
 
 
-def grads_finite(params: list[torch.Tensor]) -> bool:
+def grads_finite(params: Iterable[torch.Tensor], row_grads: Iterable[RowGrad] = ()) -> bool:
     """Whether every gradient is finite: one sum per gradient, since a NaN or infinity
     anywhere makes its sum non-finite (a norm, or ``clip_grad_norm_``, also rescales
-    every gradient: three passes over the tables instead of one); of a table's sparse
-    gradient, the sum of the gathered rows' values (not of a table-sized tensor)."""
-    sums = [(p.grad._values() if p.grad.is_sparse else p.grad).sum() for p in params
-            if p.grad is not None]
-    return bool(torch.isfinite(torch.stack(sums).sum())) if sums else True
+    every gradient: three passes over the tables instead of one); of a table's
+    ``RowGrad``, what it says of the gradients it added up (not a table-sized sum)."""
+    sums = [p.grad.sum() for p in params if p.grad is not None]
+    dense = bool(torch.isfinite(torch.stack(sums).sum())) if sums else True
+    return dense and all(row_grad.finite() for row_grad in row_grads)
 
 
 class MemberThreads:
@@ -95,15 +96,17 @@ class Trainer:
         others = [p for f in fields for n, p in f.named_parameters()
                   if not n.startswith("encoding.")]
         groups = [{"params": tables, "lr": tc.lr}, {"params": others, "lr": tc.lr_mlp}]
+        # the tables' gradients go into buffers the optimiser reads (rowgrad.py)
+        row_grads = {p: g for f in fields for p, g in f.encoding.use_row_grads().items()}
         self.members = MemberThreads(device)
         if tc.lazy_tables:
             self.optimizer: torch.optim.Optimizer = LazyAdam(
-                groups, betas=tc.betas, eps=tc.eps,
+                groups, betas=tc.betas, eps=tc.eps, row_grads=row_grads,
                 map_fn=self.members.map)
         else:
             fused = tc.fused_adam and device.type in ("cpu", "cuda")
             self.optimizer = TableAdam(groups, betas=tc.betas, eps=tc.eps, fused=fused,
-                                       map_fn=self.members.map)
+                                       row_grads=row_grads, map_fn=self.members.map)
         self.step_count = 0
         self.rgb_ema: float | None = None
         self.depth_ema: float | None = None
@@ -210,7 +213,7 @@ class Trainer:
         finite = bool(torch.isfinite(loss))
         if finite:
             loss.backward()
-            finite = grads_finite(list(field.parameters()))
+            finite = grads_finite(field.parameters(), field.encoding.row_grads.values())
         return loss.detach(), {key: float(term.detach()) for key, term in terms.items()}, finite
 
     @torch.no_grad()
