@@ -9,17 +9,21 @@
     python bench/bench_nerf.py --part quality --clock cpu --threads 1   # on a busy machine
     python bench/bench_nerf.py --device cuda --profile paper --phase-steps 4000
     python bench/bench_nerf.py --part occupancy --threads 1   # seen-space marking
+    python bench/bench_nerf.py --part kernels --threads 1     # CPU kernels vs torch
 
 Throughput: the same survey images, sampler, renderer, loss and MLP (2 x 128) for each
 encoding; the baseline is a pure-torch hash grid (a Python loop over 16 levels and 8
-corners, fp32, the default Adam), the others use fused gathers, bf16 autocast of the MLP
-and fused Adam, or lazy Adam (cpu-fine's 1 m planes, with dense Adam too for the
-ratio), at cpu-fast's 1024 rays per member and step. The last row ("ceiling") is
+corners, fp32, the default Adam), the others use fused gathers (on CPU the planes' own
+kernels, nerf/kernels.py), bf16 autocast of the MLP and lazy Adam on the touched table
+rows (the cpu profiles) or fused Adam over every entry (for the ratio), at cpu-fast's
+1024 rays per member and step. The last row ("ceiling") is
 cpu-fast with tables small enough to stay in cache: the cost of everything but the
 encoding's tables, so its ratio bounds what any encoding can reach with this pipeline.
 With 2 or more threads the bench runs the members' passes side by side
 (nerf/trainer.py MemberThreads, the default; off with ACTIVESCOUT_MEMBER_THREADS=0);
 "members in turn" is cpu-fast with them one after the other on all the threads.
+Kernels: each fused CPU kernel of nerf/kernels.py against the torch expression it
+replaces (which other devices run), on one cpu-fast member's batch of a survey step.
 Quality: phase 1 trains on the 30-image survey (camera at 150 m, a full yaw turn, pitch
 around -45 deg), phase 2 adds more views; after each phase (and at a few times inside
 it) the PSNR of the ensemble-mean colour on the 20 most recent images,
@@ -90,9 +94,12 @@ def throughput(city, images, device: str, steps: int, rounds: int, seed: int,
             field=dataclasses.replace(base.field, sort_cell_m=0.0),
             trainer=dataclasses.replace(base.trainer, bf16=False, fused_adam=False)),
         "fused hash, bf16, fused Adam": dataclasses.replace(
-            base, encoding=dataclasses.replace(base.encoding, kind="hash")),
+            base, encoding=dataclasses.replace(base.encoding, kind="hash"),
+            trainer=dataclasses.replace(base.trainer, lazy_tables=False)),
         "planes (cpu-fast)": base,
         "planes (cpu-fast), members in turn": base,
+        "planes (cpu-fast), dense fused Adam": dataclasses.replace(
+            base, trainer=dataclasses.replace(base.trainer, lazy_tables=False)),
         "planes 1 m, dense fused Adam": dataclasses.replace(
             fine, trainer=dataclasses.replace(fine.trainer, lazy_tables=False)),
         "planes 1 m, lazy Adam (cpu-fine)": fine,
@@ -154,6 +161,66 @@ def occupancy(city, images, device: str) -> None:
     print(f"ratio {seconds['every pixel (baseline)'] / seconds['80 x 80 lattice']:.1f}x; the "
           f"lattice finds {float((ours & ref).sum() / ref.sum()):.1%} of the baseline's free "
           f"space (and {int((ours & ~ref).sum())} cells it does not)")
+
+
+def kernels_part(city, images, rounds: int) -> None:
+    """The plane encoding's forward, its backward into the tables' RowGrads, and lazy Adam
+    on the rows a step touched: the CPU kernels against the torch path (what other
+    devices run, ``kernels.enabled = False``), on one member's batch of a survey step."""
+    from activescout.nerf import kernels
+    from activescout.nerf.optim import LazyAdam
+
+    nerf = NerfEnsemble(city_scene_box(city), get_profile("cpu-fast"), device="cpu", seed=0,
+                        map_name=city.name)
+    for rgb, depth, pose in images:
+        nerf.observe(rgb, depth, pose)
+    nerf.train(2)
+    field, batch = nerf.fields[0], nerf.trainer._draw(0, nerf.buffer)
+    enc = field.encoding
+    points = (batch["origins"][:, None] + batch["t_s"][..., None]
+              * batch["directions"][:, None]).reshape(-1, 3)
+    points = torch.cat([points, batch["free_points"]])
+    points = points[field._spatial_order(points)]
+    upstream = torch.randn(len(points), enc.out_dim, generator=torch.Generator().manual_seed(0))
+    tables = list(enc.parameters())
+    adam = LazyAdam([{"params": tables, "lr": 1e-3}], betas=(0.9, 0.99), eps=1e-15,
+                    row_grads=enc.row_grads)
+
+    def forward():
+        with torch.no_grad():
+            enc(points)
+
+    def backward():
+        enc(points).backward(upstream)
+        adam.zero_grad()  # clears the RowGrads
+
+    def lazy_adam():
+        enc(points).backward(upstream)
+        adam.step()
+
+    print(f"\n== CPU kernels vs torch ({len(points)} points of one cpu-fast member's step, "
+          f"best of {rounds * 5}, torch threads {torch.get_num_threads()}) ==")
+    rows = []
+    for name, fn in (("plane encoding, forward", forward),
+                     ("plane encoding, forward + backward into RowGrads", backward),
+                     ("forward + backward + lazy Adam on the touched rows", lazy_adam)):
+        ms = {}
+        for impl in ("torch", "kernels"):
+            kernels.enabled = impl == "kernels"
+            try:
+                fn()  # compile, warm caches
+                best = float("inf")
+                for _ in range(rounds * 5):
+                    t0 = time.perf_counter()
+                    fn()
+                    best = min(best, time.perf_counter() - t0)
+            finally:
+                kernels.enabled = True
+            ms[impl] = best * 1e3
+        rows.append((name, ms))
+    for name, ms in rows:
+        print(f"{name:52s} torch {ms['torch']:7.2f} ms  kernels {ms['kernels']:7.2f} ms  "
+              f"ratio {ms['torch'] / ms['kernels']:5.1f}x")
 
 
 def floaters(nerf) -> str:
@@ -226,7 +293,7 @@ def quality(city, world, rng, args) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--part", choices=["all", "throughput", "quality", "occupancy"],
+    ap.add_argument("--part", choices=["all", "throughput", "quality", "occupancy", "kernels"],
                     default="all")
     ap.add_argument("--map", default="philly_cc")
     ap.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
@@ -270,6 +337,9 @@ def main(argv: list[str] | None = None) -> None:
         print(f"captured {len(images)} survey images in {time.perf_counter() - t0:.1f} s")
         throughput(city, images, args.device, args.throughput_steps, args.rounds, args.seed,
                    args.throughput_rays, args.free_space_weight)
+    if args.part in ("all", "kernels"):
+        kernels_part(city, capture(world, survey(city, np.random.default_rng(args.seed))),
+                     args.rounds)
     if args.part in ("all", "occupancy"):
         occupancy(city, capture(world, survey(city, np.random.default_rng(args.seed))),
                   args.device)

@@ -19,7 +19,7 @@ from torch.nn import functional as F
 
 from activescout.nerf import kernels
 from activescout.nerf.config import EncodingConfig
-from activescout.nerf.rowgrad import RowGrad, on_cpu
+from activescout.nerf.rowgrad import RowGrad
 
 _PRIMES = (1, 2654435761, 805459861)
 
@@ -155,7 +155,7 @@ class PlaneEncoding(Encoding):
 
     def forward(self, points_m: torch.Tensor) -> torch.Tensor:
         local = self.local(points_m)
-        if on_cpu(local, self.plane_table, self.line_table):
+        if kernels.applies(local, self.plane_table, self.line_table):
             return PlaneKernels.apply(self.plane_table, self.line_table, local.contiguous(),
                                       self)
         return self._forward_torch(local)

@@ -11,18 +11,30 @@ after corner) and rounds the same way (a product, then a sum: no fused multiply-
 the buffer is bit for bit the torch one.
 
 Every kernel takes numpy views of contiguous CPU tensors (no copies) and releases the
-GIL, so the ensemble's members run theirs side by side. Other devices, dtypes or
-layouts take the torch expressions next to each call (:mod:`activescout.nerf.rowgrad`).
+GIL, so the ensemble's members run theirs side by side. Other devices or dtypes take the
+torch expressions next to each call, as does everything with ``enabled = False`` (or
+``ACTIVESCOUT_CPU_KERNELS=0`` in the environment; the bench compares the two).
 Compiled code is cached next to this file (``cache=True``): the first process compiles
 (a few seconds), later ones load it.
 """
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
+import torch
 from numba import njit
 
+enabled = os.environ.get("ACTIVESCOUT_CPU_KERNELS", "1") != "0"
+
 _FLAGS = dict(nogil=True, cache=True, boundscheck=False, error_model="numpy")
+
+
+def applies(*tensors: torch.Tensor) -> bool:
+    """Whether the kernels take these tensors: on CPU, float32 values, int64 indices."""
+    return enabled and all(t.device.type == "cpu" and t.dtype in (torch.float32, torch.int64)
+                           for t in tensors)
 
 
 @njit(**_FLAGS)

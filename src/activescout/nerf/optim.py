@@ -32,7 +32,7 @@ import torch
 from torch.optim.adam import adam
 
 from activescout.nerf import kernels
-from activescout.nerf.rowgrad import RowGrad, on_cpu
+from activescout.nerf.rowgrad import RowGrad
 
 
 def _in_turn(fn: Callable, items: list[tuple]) -> list:
@@ -133,7 +133,7 @@ class LazyAdam(_RowGrads, torch.optim.Optimizer):
         t = float(self.state[p]["step"])
         rows = row_grad.touched_rows()
         try:
-            if on_cpu(p, exp_avg, exp_avg_sq) and p.is_contiguous():
+            if kernels.applies(p, exp_avg, exp_avg_sq) and p.is_contiguous():
                 beta1, beta2 = group["betas"]
                 kernels.adam_rows(p.detach().numpy(), exp_avg.numpy(), exp_avg_sq.numpy(),
                                   row_grad.buffer.numpy(), rows.numpy(), group["lr"], beta1,

@@ -26,12 +26,6 @@ from activescout.nerf import kernels
 _SMALL_ROWS = 4096
 
 
-def on_cpu(*tensors: torch.Tensor) -> bool:
-    """Whether the CPU kernels take these tensors (float32 values, int64 indices)."""
-    return all(t.device.type == "cpu" and t.dtype in (torch.float32, torch.int64)
-               for t in tensors)
-
-
 class RowGrad:
     """The gradient of one (rows, features) table: ``buffer`` and ``flags`` (one byte
     per row, made on the first add) and whether anything was added since the last
@@ -67,7 +61,7 @@ class RowGrad:
         idx = idx.reshape(-1, corners).contiguous()
         w = w.reshape(-1, corners).to(buffer.dtype).contiguous()
         grad = grad.reshape(-1, features).to(buffer.dtype).contiguous()
-        if on_cpu(buffer, idx, w, grad):
+        if kernels.applies(buffer, idx, w, grad):
             kernels.scatter_weighted_rows(buffer.numpy(), flags.numpy(), idx.numpy(),
                                           w.numpy(), grad.numpy())
         else:
@@ -84,7 +78,7 @@ class RowGrad:
         """The rows added to since the last clear, ascending."""
         if self.flags is None:
             return torch.zeros(0, dtype=torch.long, device=self.table.device)
-        if self.flags.device.type == "cpu":
+        if kernels.enabled and self.flags.device.type == "cpu":
             return torch.from_numpy(kernels.flagged_rows(self.flags.numpy()))
         return self.flags.nonzero().squeeze(1)
 
@@ -95,7 +89,7 @@ class RowGrad:
                 self.buffer.zero_()
             else:
                 rows = self.touched_rows() if rows is None else rows
-                if on_cpu(self.buffer, rows):
+                if kernels.applies(self.buffer, rows):
                     kernels.zero_rows(self.buffer.numpy(), rows.numpy())
                 else:
                     self.buffer.index_fill_(0, rows, 0.0)
