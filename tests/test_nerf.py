@@ -291,6 +291,26 @@ def test_members_trained_on_two_threads_at_once_give_the_one_thread_model(scene,
     assert all(np.array_equal(view_one[k], view_two[k]) for k in view_one)
 
 
+@pytest.mark.parametrize("lazy", [False, True], ids=["dense-adam", "lazy-adam"])
+def test_the_torch_path_trains_as_the_cpu_kernels_do(scene, monkeypatch, lazy):
+    """What other devices run (the encoding, RowGrads and lazy Adam as torch ops), here
+    with the CPU kernels switched off: the same losses to rounding (features differ in
+    the order of a sum, so not bit for bit), the same touched rows each step."""
+    from activescout.nerf import kernels
+
+    city, _, poses, images = scene
+    losses = {}
+    for enabled in (True, False):
+        monkeypatch.setattr(kernels, "enabled", enabled)
+        nerf = _small(city, lazy_tables=lazy)
+        for (rgb, depth), pose in zip(images[:3], poses[:3], strict=True):
+            nerf.observe(rgb, depth, pose)
+        losses[enabled] = [nerf.train(1)["loss"] for _ in range(4)]
+        assert not any(g.pending for g in nerf.fields[0].encoding.row_grads.values())
+    np.testing.assert_allclose(losses[False], losses[True], rtol=1e-3)
+    assert losses[True][-1] < losses[True][0]
+
+
 def test_a_nan_gradient_is_refused_on_two_threads_too(scene, two_threads):
     nerf = _trained_on_one_image(scene)
     nerf.trainer.members.enabled = True

@@ -113,9 +113,9 @@ class TrainerConfig:
     free_space_weight: float = 0.3
     bf16: bool = True  # autocast of the MLP (AMX-BF16 on this CPU, tensor cores on GPU)
     # tables: Adam on the rows a step touched only (nerf/optim.py LazyAdam; the MLP gets
-    # plain Adam from the same optimiser). On cpu-fast's tables 1.2x per step on both
-    # cores and no less PSNR within 30 s (nerf/README.md). False: torch's Adam over
-    # every entry (TableAdam)
+    # plain Adam from the same optimiser): a little faster on cpu-fast's tables, 1.4x on
+    # cpu-fine's, and no less PSNR within 30 s (nerf/README.md). False: torch's Adam
+    # over every entry (TableAdam)
     lazy_tables: bool = True
     fused_adam: bool = True  # torch's fused Adam kernel when lazy_tables is False
 

@@ -3,9 +3,10 @@
 All encodings map points in metres (N, 3) to features (N, out_dim). The fast ones
 gather every level in one call of :class:`WeightedGather`: one ``embedding_bag`` for
 the forward pass and one scatter-add for the backward pass, whatever the number of
-levels and corners. On a 2-core CPU those two memory-bound calls are most of the cost
-of an encoding, so fusing levels (not a Python loop of small gathers, each with its
-own autograd node and scatter) is where the speed comes from.
+levels and corners, so fusing levels (not a Python loop of small gathers, each with its
+own autograd node and scatter) is where the speed comes from. On CPU the plane encoding
+goes further: texels, weights, gather and scatter of every plane in one kernel per
+direction (:class:`PlaneKernels`, :mod:`activescout.nerf.kernels`).
 """
 
 from __future__ import annotations

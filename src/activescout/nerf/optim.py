@@ -3,13 +3,13 @@
 step touched only (``LazyAdam``).
 
 A training step of 1024 rays touches a few ten thousand rows of tables with millions
-of rows (cpu-fast on philly_cc: ~33 k of 770 k rows per member), and dense Adam updates
-every row every step. With cpu-fine's 1 m planes (48.5 M entries) that made a step 2.6x
-dearer; lazily it costs about what cpu-fast's 12.4 M-entry step costs with dense fused
-Adam (``python bench/bench_nerf.py --part throughput`` measures both in one run).
-Instant-NGP's optimiser skips untouched entries the same way; ``torch.optim.SparseAdam``
-does too, but coalesces each sparse gradient by sorting it first, which costs as much
-as the dense update here.
+of rows (cpu-fast on philly_cc: ~40 k of 770 k rows per member), and dense Adam updates
+every row every step: with cpu-fine's 1 m planes (48.5 M entries) a step costs 1.4x
+what it costs lazily, with cpu-fast's 12.4 M entries 1.03x (both cores; ``python
+bench/bench_nerf.py --part throughput`` measures both in one run). Instant-NGP's
+optimiser skips untouched entries the same way; ``torch.optim.SparseAdam`` does too, but
+coalesces each sparse gradient by sorting it first, which costs as much as the dense
+update here.
 
 ``TableAdam`` lends a table's ``RowGrad`` buffer to torch's (fused) Adam as ``p.grad``,
 then clears it (zeroing only the rows added to): the same update as with dense table
