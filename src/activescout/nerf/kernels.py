@@ -123,6 +123,19 @@ def _texel(coord: np.float32, scale: np.float32, size: np.int64) -> tuple:
 
 
 @njit(**_FLAGS)
+def _bilinear(point: np.ndarray, g: int, axes_a: np.ndarray, axes_b: np.ndarray,
+              scale_a: np.ndarray, scale_b: np.ndarray, n_a: np.ndarray, n_b: np.ndarray,
+              offsets: np.ndarray) -> tuple:
+    """In plane ``g``: the row of the corner (0, 0) of the texel holding ``point``, and
+    the weights of the corners (a, b) = (0, 0), (1, 0), (0, 1), (1, 1)."""
+    ia, fa = _texel(point[axes_a[g]], scale_a[g], n_a[g])
+    ib, fb = _texel(point[axes_b[g]], scale_b[g], n_b[g])
+    one = np.float32(1.0)
+    return (offsets[g] + ib * n_a[g] + ia,
+            ((one - fb) * (one - fa), (one - fb) * fa, fb * (one - fa), fb * fa))
+
+
+@njit(**_FLAGS)
 def plane_features(local: np.ndarray, axes_a: np.ndarray, axes_b: np.ndarray,
                    scale_a: np.ndarray, scale_b: np.ndarray, n_a: np.ndarray,
                    n_b: np.ndarray, offsets: np.ndarray, scale_z: np.ndarray,
@@ -135,11 +148,8 @@ def plane_features(local: np.ndarray, axes_a: np.ndarray, axes_b: np.ndarray,
     one = np.float32(1.0)
     for g in range(planes):
         for n in range(points):
-            ia, fa = _texel(local[n, axes_a[g]], scale_a[g], n_a[g])
-            ib, fb = _texel(local[n, axes_b[g]], scale_b[g], n_b[g])
-            r = offsets[g] + ib * n_a[g] + ia
-            w0, w1 = (one - fb) * (one - fa), (one - fb) * fa
-            w2, w3 = fb * (one - fa), fb * fa
+            r, (w0, w1, w2, w3) = _bilinear(local[n], g, axes_a, axes_b, scale_a, scale_b,
+                                            n_a, n_b, offsets)
             t0, t1 = plane_table[r], plane_table[r + 1]
             t2, t3 = plane_table[r + n_a[g]], plane_table[r + n_a[g] + 1]
             o = out[n, g]
@@ -170,11 +180,8 @@ def plane_scatter(local: np.ndarray, axes_a: np.ndarray, axes_b: np.ndarray,
     one = np.float32(1.0)
     for g in range(planes):
         for n in range(points):
-            ia, fa = _texel(local[n, axes_a[g]], scale_a[g], n_a[g])
-            ib, fb = _texel(local[n, axes_b[g]], scale_b[g], n_b[g])
-            r = offsets[g] + ib * n_a[g] + ia
+            r, ws = _bilinear(local[n], g, axes_a, axes_b, scale_a, scale_b, n_a, n_b, offsets)
             rows = (r, r + 1, r + n_a[g], r + n_a[g] + 1)
-            ws = ((one - fb) * (one - fa), (one - fb) * fa, fb * (one - fa), fb * fa)
             go = grad[n, g]
             for c in range(4):
                 plane_flags[rows[c]] = 1
