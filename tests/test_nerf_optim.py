@@ -20,10 +20,10 @@ ROWS, FEATURES = 50, 3
 
 
 def _gather_grad(idx: torch.Tensor, w: torch.Tensor, upstream: torch.Tensor,
-                 dtype: torch.dtype = torch.float32, rows: int = ROWS,
-                 with_row_grad: bool = True) -> torch.Tensor:
+                 dtype: torch.dtype = torch.float32, with_row_grad: bool = True
+                 ) -> torch.Tensor:
     """The table gradient of a weighted gather: its RowGrad's buffer, or autograd's."""
-    table = torch.nn.Parameter(torch.randn(rows, upstream.shape[-1], dtype=dtype,
+    table = torch.nn.Parameter(torch.randn(ROWS, upstream.shape[-1], dtype=dtype,
                                            generator=torch.Generator().manual_seed(0)))
     row_grad = RowGrad(table) if with_row_grad else None
     WeightedGather.apply(table, idx, w.to(dtype), row_grad).backward(upstream.to(dtype))

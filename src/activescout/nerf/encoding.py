@@ -214,10 +214,11 @@ class PlaneKernels(torch.autograd.Function):
         enc = ctx.enc
         grad = grad_out.float().contiguous().view(len(local), enc.n_planes + enc.n_lines, -1)
         targets, dense = [], []
+        upstream_sum = grad.sum()  # one for both tables: they share the gradient
         for table in (enc.plane_table, enc.line_table):
             row_grad = enc.row_grads.get(table)
             if row_grad is not None:
-                targets += row_grad.open(grad)
+                targets += row_grad.open(upstream_sum)
                 dense.append(None)
             else:
                 dense.append(torch.zeros_like(table))

@@ -41,22 +41,22 @@ class RowGrad:
     def pending(self) -> bool:
         return bool(self._upstream_sums)
 
-    def open(self, upstream: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def open(self, upstream_sum: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The buffer and row flags to add the table's part of a backward pass into,
-        whose incoming gradient is ``upstream``: the encodings' interpolation weights are
-        in [0, 1], so everything added is finite if ``upstream`` is (one sum of it is
-        kept for :meth:`finite`, not of the products)."""
+        whose incoming gradient sums to ``upstream_sum``: the encodings' interpolation
+        weights are in [0, 1], so everything added is finite if that gradient is (its
+        sum is kept for :meth:`finite`, not one of the products)."""
         if self.buffer is None:
             self.buffer = torch.zeros_like(self.table, memory_format=torch.contiguous_format)
             self.flags = torch.zeros(self.table.shape[0], dtype=torch.uint8,
                                      device=self.table.device)
-        self._upstream_sums.append(upstream.sum())
+        self._upstream_sums.append(upstream_sum)
         return self.buffer, self.flags
 
     def add(self, idx: torch.Tensor, w: torch.Tensor, grad: torch.Tensor) -> None:
         """``buffer[idx[..., c]] += w[..., c] * grad[...]``: idx and w (..., C), grad
         (..., F), the gradient of ``sum_c w[..., c] * table[idx[..., c]]``."""
-        buffer, flags = self.open(grad)
+        buffer, flags = self.open(grad.sum())
         corners, features = idx.shape[-1], grad.shape[-1]
         idx = idx.reshape(-1, corners).contiguous()
         w = w.reshape(-1, corners).to(buffer.dtype).contiguous()
