@@ -27,6 +27,10 @@ def report(
     jobs: int = typer.Option(
         os.cpu_count() or 1, "--jobs", "-j", help="Processes drawing the per-run figures."
     ),
+    estimator: str = typer.Option(
+        "mean", help="Estimate whose TE the table gives: mean (the posterior mean, the "
+        "paper's text) or top500 (the mean of the 500 heaviest cells, the paper's code)."
+    ),
 ) -> None:
     """Table II (mean ± std over seeds per map, method, target policy) and the figures."""
     from activescout.report.build import write_report
@@ -34,7 +38,8 @@ def report(
     console = Console()
     err = Console(stderr=True)
     result = write_report(
-        run_dirs, out, compare_paper=compare_paper, plots_per_run=plots, jobs=jobs
+        run_dirs, out, compare_paper=compare_paper, plots_per_run=plots, jobs=jobs,
+        estimator=estimator,
     )
     for warning in result.warnings:
         err.print(f"[yellow]warning:[/] {warning}", highlight=False)

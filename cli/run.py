@@ -20,7 +20,9 @@ def run(
         None, help="Scout policy: nerf-mi, nerf-map, gt-mi, gt-map. [default: nerf-mi]"
     ),
     target_policy: str = typer.Option(
-        None, help="stationary, random-walk, goal or active. [default: active]"
+        None, help="stationary, random-walk, goal, active (the paper's: a new hiding goal "
+        "each planning step, at most 20 edges) or evasive (re-hides every step). "
+        "[default: active]"
     ),
     targets: int = typer.Option(None, help="Number of targets. [default: 4]"),
     seed: int = typer.Option(None, help="Seed of every random choice. [default: 88]"),
@@ -39,6 +41,22 @@ def run(
     ),
     kernel: str = typer.Option(
         None, help="Filter motion kernel: ring (the reference code's) or gaussian. [default: ring]"
+    ),
+    motion_rule: str = typer.Option(
+        None, help="Filter motion step: mass-keeping (the kernel renormalised over the free "
+        "cells it reaches), masked or unmasked (the reference code's). "
+        "[default: mass-keeping]"
+    ),
+    estimator: str = typer.Option(
+        None, help="Estimate shown in the progress bar and summary: mean (posterior mean) or "
+        "top500 (the reference code's); metrics.csv records both. [default: mean]"
+    ),
+    detect_rule: str = typer.Option(
+        None, help="point (a target is a screen-space point, detectable to --detect-range-m) "
+        "or pixels (at least 4 px of its box, ~640 m at 320 px). [default: point]"
+    ),
+    detect_range_m: float = typer.Option(
+        None, help="Farthest detection, and by default farthest seen cell (m). [default: 1000]"
     ),
     record_images: bool = typer.Option(
         None, "--images/--no-images", help="Record RGB-D images in the MCAP. [default: yes]"
@@ -90,6 +108,10 @@ def run(
         lambda_=lambda_,
         detect_prob=detect_prob,
         kernel=kernel,
+        motion_rule=motion_rule,
+        estimator=estimator,
+        detect_rule=detect_rule,
+        detect_range_m=detect_range_m,
         record_images=record_images,
         nerf_steps=nerf_steps,
         pretrain_steps=pretrain_steps,

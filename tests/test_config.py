@@ -21,7 +21,7 @@ def test_defaults_follow_the_paper():
         ({"targets": 0}, "--targets must be positive"),
         ({"planning_steps": -1}, "--planning-steps must be positive"),
         ({"detect_prob": 1.5}, "--detect-prob"),
-        ({"kernel": "square"}, "unknown motion kernel"),
+        ({"kernel": "square"}, "unknown --kernel .square.; choose one of ring"),
     ],
 )
 def test_bad_values_are_refused_with_the_option_named(changes, message):
@@ -55,3 +55,28 @@ def test_bad_config_files(tmp_path, text, message):
 def test_missing_config_file(tmp_path):
     with pytest.raises(UserError, match="does not exist"):
         load_config_file(tmp_path / "nope.toml")
+
+
+def test_the_default_game_is_the_reference_protocol_with_the_principled_filter():
+    c = EpisodeConfig()
+    assert (c.target_policy, c.detect_rule, c.detect_range_m, c.seen_range_m) == (
+        "active", "point", 1000.0, 0.0)
+    assert (c.motion_rule, c.estimator, c.predict_stationary) == ("mass-keeping", "mean", False)
+    assert c.predicts and not c.override(target_policy="stationary").predicts
+    assert c.override(target_policy="stationary", predict_stationary=True).predicts
+
+
+@pytest.mark.parametrize("rule, resets", [("before", [10, 20, 30]), ("reference", [1, 11, 21, 31])])
+def test_seen_buffer_reset_timing(rule, resets):
+    c = EpisodeConfig(seen_reset=rule)
+    assert [k for k in range(40) if c.seen_reset_before(k)] == resets
+
+
+@pytest.mark.parametrize(
+    "field, value", [("motion_rule", "teleport"), ("estimator", "median"),
+                     ("detect_rule", "psychic"), ("seen_reset", "never")]
+)
+def test_unknown_names_list_the_valid_ones(field, value):
+    with pytest.raises(UserError, match=f"unknown --{field.replace('_', '-')} '{value}'; "
+                                        "choose one of"):
+        EpisodeConfig().override(**{field: value})

@@ -100,3 +100,34 @@ def test_tracking_improves_on_stationary_targets(tmp_path, small_city, tiny_conf
     metrics = pd.read_csv(tmp_path / "run" / "metrics.csv")
     errors = metrics[[f"error_m_{i}" for i in range(config.targets)]].to_numpy()
     assert np.median(errors[-1]) < 0.5 * np.median(errors[0])
+
+
+@pytest.mark.parametrize("estimator", ["mean", "top500"])
+def test_metrics_record_both_estimators_and_the_summary_uses_the_configs(
+    tmp_path, small_city, tiny_config, estimator
+):
+    config = tiny_config.override(estimator=estimator, planning_steps=2)
+    summary = run_episode(config, tmp_path / "run", city=small_city)
+    metrics = pd.read_csv(tmp_path / "run" / "metrics.csv")
+    ids = range(config.targets)
+    own = metrics[[f"error_m_{i}" for i in ids]].to_numpy()
+    by = {name: metrics[[f"error_{name}_m_{i}" for i in ids]].to_numpy()
+          for name in ("mean", "top500")}
+    np.testing.assert_array_equal(own, by[estimator])
+    assert not np.allclose(by["mean"], by["top500"])
+    assert summary["te_mean_m"] == pytest.approx(own.mean(axis=0).mean())
+    est = metrics[[f"est_{estimator}_x_{i}" for i in ids]].to_numpy()
+    np.testing.assert_array_equal(est, metrics[[f"est_x_{i}" for i in ids]].to_numpy())
+
+
+def test_stationary_targets_skip_the_motion_step_unless_asked(tmp_path, small_city, tiny_config):
+    """Without a motion step a found target's filter stays collapsed on it; with one
+    it spreads out again between detections."""
+    spread = {}
+    for predict in (False, True):
+        config = tiny_config.override(target_policy="stationary", planning_steps=2,
+                                      predict_stationary=predict)
+        run_episode(config, tmp_path / f"p{predict}", city=small_city)
+        metrics = pd.read_csv(tmp_path / f"p{predict}" / "metrics.csv")
+        spread[predict] = metrics[[f"error_m_{i}" for i in range(config.targets)]].to_numpy()
+    assert not np.array_equal(spread[False], spread[True])

@@ -67,12 +67,33 @@ def test_table_numbers_equal_those_recomputed_from_the_metrics(sweep, report):
     assert written["te_mean_m"].to_numpy() == pytest.approx(report.table["te_mean_m"], rel=1e-5)
 
 
+def test_the_top500_table_takes_its_errors_from_the_top500_columns(sweep, tmp_path):
+    report = write_report([sweep], tmp_path / "r", plots_per_run=False, estimator="top500")
+    table = report.table.set_index(["map", "method", "target_policy"])
+    metrics = [pd.read_csv(sweep / "gt-mi" / f"s{seed}" / "metrics.csv") for seed in SEEDS]
+    columns = [c for c in metrics[0].columns if c.startswith("error_top500_m_")]
+    expected = np.mean([tracking_error_summary(m[columns].to_numpy())["te_mean_m"]
+                        for m in metrics])
+    row = table.loc[("boxes", "gt-mi", "active")]
+    assert row["estimator"] == "top500" and row["te_mean_m"] == pytest.approx(expected)
+    assert "| boxes | gt-mi | active | top500 | 2 |" in report.markdown
+    # the per-run table gives both
+    assert {"mean_te_mean_m", "top500_te_mean_m"} <= set(report.per_run.columns)
+    done = subprocess.run(
+        [sys.executable, "-m", "cli.main", "report", str(sweep), "--out", str(tmp_path / "x"),
+         "--estimator", "median"],
+        capture_output=True, text=True, cwd=Path(__file__).parents[1],
+    )
+    assert done.returncode == 2 and not (tmp_path / "x").exists()
+    assert done.stderr.strip() == "error: unknown estimator 'median'; choose one of mean, top500"
+
+
 def test_files_exist_and_plots_are_real_images(report):
     out = report.out_dir
     for name in ("table.md", "table.csv", "table.tex", "runs.csv", "comparison.png"):
         assert (out / name).stat().st_size > 100, name
     assert r"\toprule" in (out / "table.tex").read_text()
-    assert "| boxes | gt-mi | active | 2 |" in (out / "table.md").read_text()
+    assert "| boxes | gt-mi | active | mean | 2 |" in (out / "table.md").read_text()
     pngs = sorted(out.rglob("*.png"))
     assert len(pngs) == 1 + 2 * len(POLICIES) * len(SEEDS)  # comparison + TE + trajectory
     for png in pngs:
@@ -155,7 +176,7 @@ def test_cli_report_prints_the_table_and_compares_with_the_paper(sweep, tmp_path
     assert result.exit_code == 0, result.output
     assert "4 runs; 6 files written" in result.output  # the table is above, sized to the tty
     markdown = (tmp_path / "table.md").read_text()
-    assert "paper TE mean (m)" in markdown and "| boxes | gt-map | active | 2 |" in markdown
+    assert "paper TE mean (m)" in markdown and "| boxes | gt-map | active | mean | 2 |" in markdown
 
 
 def test_paper_table_and_comparison():

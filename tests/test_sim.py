@@ -127,7 +127,7 @@ def test_target_behind_building_hidden_in_open_detected(world):
 
 
 def test_detection_rate_is_binomial():
-    small = World(box_city([WALL]), Intrinsics(64, 64))
+    small = World(box_city([WALL]), Intrinsics(64, 64), detect_rule="pixels")
     small.set_targets([[20.0, 0.0, 4.0]])
     pose = np.array([0.0, 0.0, 10.0, 0.0, -10.0])
     rng = np.random.default_rng(72)
@@ -138,6 +138,22 @@ def test_detection_rate_is_binomial():
     # min_pixels is a real threshold: the target covers a known number of pixels.
     pixels = small.detect(pose, rng, detect_prob=1.0)[0].pixels
     assert small.detect(pose, rng, detect_prob=1.0, min_pixels=pixels + 1) == []
+
+
+@pytest.mark.parametrize("distance_m, point, pixels", [(500.0, True, True), (900.0, True, False),
+                                                       (1100.0, False, False)])
+def test_point_rule_detects_an_unoccluded_target_to_1000_m(distance_m, point, pixels):
+    """The reference's game: a target is a screen-space point, detectable to 1000 m;
+    the physical rule (4 px of the 8 m box) stops at 640 m. Behind the wall: neither."""
+    city = box_city([(1050.0, -600.0, 1060.0, -400.0, 200.0)], extent_m=1200.0, cells=60)
+    pose = np.array([0.0, 0.0, 20.0, 0.0, -1.0])
+    found = {}
+    for rule in ("point", "pixels"):
+        world = World(city, detect_rule=rule)
+        assert world.seen_range_m == world.detection_range_m
+        world.set_targets([[distance_m, 0.0, 4.0], [1100.0, -500.0, 4.0]])  # 1: behind wall
+        found[rule] = [d.target_index for d in world.detect(pose, np.random.default_rng(0), 1.0)]
+    assert found == {"point": [0] if point else [], "pixels": [0] if pixels else []}
 
 
 def test_visible_cells_from_above_and_behind_a_wall(world):

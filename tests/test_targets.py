@@ -14,21 +14,30 @@ def city():
     return box_city([(-60, -60, -20, 60, 40), (40, -100, 100, -40, 30), (100, 100, 140, 140, 20)])
 
 
-def run(city, name, seed, steps=60, seen=None, **options):
+def run(city, name, seed, steps=60, seen=None, plan_every=30, **options):
+    """``steps`` control steps, a planning step (``policy.plan``) every ``plan_every``."""
     rng = np.random.default_rng(seed)
     policy = make_target_policy(name, **options)
     cells = policy.reset(rng, city, 6)
     seen = np.zeros(city.grid.n_cells, bool) if seen is None else seen
     history = [cells]
-    for _ in range(steps):
+    for step in range(steps):
+        if step % plan_every == 0:
+            policy.plan(cells, seen, rng)
         cells = policy.step(cells, seen, rng)
         history.append(cells)
     return policy, np.array(history)
 
 
+def north_east_unseen(grid):
+    return (grid.centres_m[:, 0] > 150) & (grid.centres_m[:, 1] > 150)
+
+
 @pytest.mark.parametrize("name", list(TARGET_POLICIES))
 def test_moves_are_single_edges_on_free_cells(city, name):
-    _, hist = run(city, name, seed=3)
+    # active targets hide near where they stand unless the scout has seen it
+    seen = ~north_east_unseen(city.grid) if name == "active" else None
+    _, hist = run(city, name, seed=3, seen=seen, plan_every=10)
     graph = city.graph.tocsr()
     free = city.grid.free
     assert len(set(hist[0])) == len(hist[0])  # distinct starts
@@ -72,23 +81,77 @@ def test_goal_targets_reach_their_goals(city):
         assert np.all(policy.goals[left] != goals[left])  # a new goal on arrival
 
 
-def test_active_targets_head_to_unseen_cells(city):
-    grid = city.grid
+@pytest.mark.parametrize("name", ["active", "evasive"])
+def test_hiding_targets_head_to_unseen_cells(city, name):
     # The scout has seen everything except the north-east corner.
-    unseen = (grid.centres_m[:, 0] > 150) & (grid.centres_m[:, 1] > 150)
-    seen = ~unseen
-    policy, hist = run(city, "active", seed=5, steps=80, seen=seen)
+    unseen = north_east_unseen(city.grid)
+    policy, hist = run(city, name, seed=5, steps=90, seen=~unseen)
     assert np.all(unseen[policy.goals])
-    assert unseen[hist[-1]].all()  # 80 steps reach anywhere in a 40 x 40 grid
+    # 90 steps (three legs of at most 20 edges for "active") reach anywhere in 40 x 40
+    assert unseen[hist[-1]].all()
     # Once hidden they stay hidden.
     arrived = np.argmax(unseen[hist], axis=0)
     for t, a in enumerate(arrived):
         assert unseen[hist[a:, t]].all()
 
 
-def test_active_targets_fall_back_and_retarget_after_a_reset(city):
+def test_active_walks_at_most_20_edges_per_planning_step_then_waits(city):
+    """The reference rule: one goal per planning step among the 20 unseen cells nearest
+    by Euclidean distance, a shortest path cut at 20 edges walked one node per control
+    step, then waiting for the rest of the planning step."""
+    grid, graph = city.grid, city.graph.tocsr()
+    seen = ~north_east_unseen(grid)
+    rng = np.random.default_rng(7)
+    policy = make_target_policy("active")
+    cells = policy.reset(rng, city, 6)
+    unseen_cells = np.flatnonzero(~seen & policy.walkable)
+    walked_full_legs = 0
+    for _ in range(4):  # planning steps of 30 control steps
+        policy.plan(cells, seen, rng)
+        d_m = np.linalg.norm(grid.centres_m[unseen_cells][None] - grid.centres_m[cells][:, None],
+                             axis=-1)
+        twentieth_m = np.sort(d_m, axis=1)[:, 19]
+        goal_d_m = np.linalg.norm(grid.centres_m[policy.goals] - grid.centres_m[cells], axis=1)
+        assert np.all(~seen[policy.goals]) and np.all(goal_d_m <= twentieth_m + 1e-9)
+        _, pred = csgraph.dijkstra(graph, indices=cells, return_predecessors=True)
+        path_edges = np.array([len(trace_path(pred[i], c, g))
+                               for i, (c, g) in enumerate(zip(cells, policy.goals, strict=True))])
+        leg = [cells]
+        for _ in range(30):
+            cells = policy.step(cells, seen, rng)
+            leg.append(cells)
+        leg = np.array(leg)
+        moved = leg[1:] != leg[:-1]
+        edges = moved.sum(axis=0)
+        np.testing.assert_array_equal(edges, np.minimum(path_edges, 20))
+        # every move is one edge, and once a target stops it waits out the leg
+        assert np.all(np.asarray(graph[leg[:-1][moved], leg[1:][moved]]).ravel() > 0)
+        for t in range(len(cells)):
+            assert not moved[edges[t]:, t].any()
+        reached = path_edges <= 20
+        np.testing.assert_array_equal(cells[reached], policy.goals[reached])
+        walked_full_legs += int((edges == 20).sum())
+    assert walked_full_legs > 0  # the far targets did walk whole 20-edge legs
+
+
+def test_active_targets_stay_when_all_seen_and_move_after_a_reset(city):
     rng = np.random.default_rng(2)
     policy = make_target_policy("active")
+    cells = policy.reset(rng, city, 4)
+    buffer = SeenBuffer(city.grid.n_cells)
+    buffer.mark(np.ones(city.grid.n_cells))
+    policy.plan(cells, buffer.mask, rng)
+    for _ in range(5):
+        np.testing.assert_array_equal(policy.step(cells, buffer.mask, rng), cells)
+    buffer.reset()
+    seen = ~north_east_unseen(city.grid)
+    policy.plan(cells, seen, rng)
+    assert np.any(policy.step(cells, seen, rng) != cells)
+
+
+def test_evasive_targets_fall_back_and_retarget_after_a_reset(city):
+    rng = np.random.default_rng(2)
+    policy = make_target_policy("evasive")
     cells = policy.reset(rng, city, 4)
     buffer = SeenBuffer(city.grid.n_cells)
     buffer.mark(np.ones(city.grid.n_cells))
@@ -101,11 +164,23 @@ def test_active_targets_fall_back_and_retarget_after_a_reset(city):
     assert np.all(policy.goals >= 0)
 
 
-def test_active_stay_when_all_seen(city):
+def test_evasive_stay_when_all_seen(city):
     rng = np.random.default_rng(2)
-    policy = make_target_policy("active", when_all_seen="stay")
+    policy = make_target_policy("evasive", when_all_seen="stay")
     cells = policy.reset(rng, city, 4)
     np.testing.assert_array_equal(policy.step(cells, np.ones(city.grid.n_cells, bool), rng), cells)
+
+
+def test_evasive_speed_is_edges_per_control_step(city):
+    unseen = north_east_unseen(city.grid)
+    _, slow = run(city, "evasive", seed=4, steps=6, seen=~unseen)
+    _, fast = run(city, "evasive", seed=4, steps=6, seen=~unseen, edges_per_step=3)
+    hops = csgraph.dijkstra(city.graph, unweighted=True)
+    slow_hops = hops[slow[:-1].ravel(), slow[1:].ravel()]
+    fast_hops = hops[fast[:-1].ravel(), fast[1:].ravel()]
+    assert slow_hops.max() == 1 and fast_hops.max() == 3
+    with pytest.raises(ValueError, match="edges_per_step"):
+        make_target_policy("evasive", edges_per_step=0)
 
 
 def test_seen_buffer_accumulates():

@@ -6,6 +6,7 @@ import pytest
 from activescout.maps.synthetic import box_city
 from activescout.tracking import (
     KERNELS,
+    MOTION_RULES,
     GridBayesFilter,
     MultiTargetTracker,
     corner_ring_kernel,
@@ -176,3 +177,85 @@ def test_tracker_step_without_prediction_keeps_a_detection_sharp(city):
         spread[predict] = np.abs(after - before).sum()
     assert spread[False] == pytest.approx(0.0, abs=1e-12)
     assert spread[True] > 0.1
+
+
+# --- motion rules and estimators ----------------------------------------------------------
+
+
+def test_mass_keeping_sends_a_cells_mass_to_its_free_neighbours_only(city):
+    """One step of mass at a cell beside a building: the kernel, renormalised over the
+    free cells it reaches, and nothing anywhere else."""
+    grid = city.grid
+    ny, nx = grid.shape
+    free = grid.free.reshape(ny, nx)
+    kernel = corner_ring_kernel()
+    # a free cell with a building cell two cells away (inside the ring's reach)
+    iy, ix = next((y, x) for y in range(2, ny - 2) for x in range(2, nx - 2)
+                  if free[y, x] and not free[y - 2:y + 3, x - 2:x + 3].all())
+    bank = GridBayesFilter(grid, 1, kernel, detection_sigma_m=0.1)
+    bank.update(np.zeros(grid.n_cells), {0: grid.centres_m[iy * nx + ix]})
+    assert bank.weights[0, iy * nx + ix] == pytest.approx(1.0)
+    bank.predict()
+    expected = np.zeros((ny, nx))
+    expected[iy - 2:iy + 3, ix - 2:ix + 3] = kernel * free[iy - 2:iy + 3, ix - 2:ix + 3]
+    expected /= expected.sum()
+    np.testing.assert_allclose(bank.weights[0].reshape(ny, nx), expected, atol=1e-12)
+
+
+@pytest.mark.parametrize("rule", MOTION_RULES)
+def test_every_motion_rule_keeps_rows_normalised(city, rule):
+    bank = GridBayesFilter(city.grid, 2, corner_ring_kernel(), motion_rule=rule)
+    bank.update(np.zeros(city.grid.n_cells), {0: np.array([150.0, 150.0])})
+    for _ in range(5):
+        bank.predict()
+    np.testing.assert_allclose(bank.weights.sum(axis=1), 1.0, rtol=1e-12)
+    in_buildings = bank.weights[:, city.grid.inside_building].sum()
+    assert (in_buildings > 0) == (rule == "unmasked")
+    with pytest.raises(ValueError, match="unknown motion rule"):
+        GridBayesFilter(city.grid, 1, corner_ring_kernel(), motion_rule="teleport")
+
+
+def test_mass_keeping_drifts_least_on_philly(capsys):
+    """Targets found once, then predicts with nothing in view, on a real map: the
+    estimate should stay where the target was, and the mass-keeping rule keeps it
+    closest (the masked rule pushes mass into open areas, the unmasked one into
+    buildings). 40 random free cells, one filter each, the whole bank at once."""
+    from activescout.maps import load_city
+
+    grid = load_city("philly_cc").grid
+    rng = np.random.default_rng(0)
+    starts = rng.choice(np.flatnonzero(grid.free), size=40, replace=False)
+    drift_m = {}
+    for rule in MOTION_RULES:
+        bank = GridBayesFilter(grid, len(starts), corner_ring_kernel(), motion_rule=rule)
+        bank.update(np.zeros(grid.n_cells), dict(enumerate(grid.centres_m[starts])))
+        drift_m[rule] = []
+        for _ in range(3):
+            for _ in range(30):
+                bank.predict()
+            error = np.linalg.norm(bank.estimate() - grid.centres_m[starts], axis=1)
+            drift_m[rule].append(float(error.mean()))
+    with capsys.disabled():
+        print("\nmean drift of the posterior mean after 30 / 60 / 90 predicts (m): " + "; ".join(
+            f"{rule} " + " / ".join(f"{d:.1f}" for d in drift) for rule, drift in drift_m.items()
+        ))
+    for step in range(3):
+        keep = drift_m["mass-keeping"][step]
+        assert keep < drift_m["masked"][step] and keep < drift_m["unmasked"][step]
+
+
+def test_top500_estimator_is_the_renormalised_mean_of_the_heaviest_cells(city):
+    grid = city.grid
+    bank = GridBayesFilter(grid, 3, corner_ring_kernel())
+    rng = np.random.default_rng(1)
+    for _ in range(3):
+        bank.update(rng.random(grid.n_cells))
+    w = bank.weights
+    top = np.argsort(w, axis=1)[:, -500:]
+    tw = np.take_along_axis(w, top, axis=1)
+    expected = np.einsum("fk,fkd->fd", tw / tw.sum(axis=1, keepdims=True), grid.centres_m[top])
+    np.testing.assert_allclose(bank.estimate("top500"), expected, rtol=1e-12)
+    np.testing.assert_allclose(bank.estimate("mean"), w @ grid.centres_m)
+    assert not np.allclose(bank.estimate("top500"), bank.estimate("mean"))
+    with pytest.raises(ValueError, match="unknown estimator"):
+        bank.estimate("median")

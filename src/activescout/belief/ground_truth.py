@@ -23,7 +23,7 @@ class GroundTruthMap(SceneBelief):
             poses,
             n_yaws=self.n_yaws,
             intrinsics=self.visibility_intrinsics,
-            max_range_m=self.world.detection_range_m,
+            max_range_m=self.world.seen_range_m,
         )
         return visible.astype(np.float64)
 

@@ -32,7 +32,8 @@ from activescout.errors import UserError
 from activescout.maps.grid import FilterGrid
 from activescout.maps.scene import SceneParams
 from activescout.nerf import NerfEnsemble, NonFiniteLossError
-from activescout.sim.visibility import detection_range_m, in_view, within_range
+from activescout.sim.sensing import sensing_ranges_m
+from activescout.sim.visibility import in_view, within_range
 
 #: Particles closer than this share one occlusion test (their yaw-turn FOV stays exact):
 #: ten particles of a candidate scatter ~10 m, far below the scale of what occludes.
@@ -231,8 +232,11 @@ def nerf_belief_for(config, city) -> NerfBelief:
         scoring,
         config.n_yaws,
         snapshot_intrinsics=snapshot,
-        detection_range_m=detection_range_m(
+        detection_range_m=sensing_ranges_m(
+            config.detect_rule,
+            config.detect_range_m,
+            config.seen_range_m,
             Intrinsics(config.width_px, config.height_px, config.hfov_deg),
             city.scene.target_size_m,
-        ),
+        )[1],
     )

@@ -14,10 +14,24 @@ from pathlib import Path
 import numpy as np
 
 from activescout.errors import UserError
+from activescout.sim.sensing import DETECT_RULES
 from activescout.targets import TARGET_POLICIES
-from activescout.tracking import DEFAULT_KERNEL, KERNELS
+from activescout.tracking import (
+    DEFAULT_ESTIMATOR,
+    DEFAULT_KERNEL,
+    DEFAULT_MOTION_RULE,
+    ESTIMATORS,
+    KERNELS,
+    MOTION_RULES,
+)
 
 SCOUT_POLICIES = ("gt-mi", "gt-map", "nerf-mi", "nerf-map")
+#: When the seen buffer of the active targets is emptied (``seen_reset_every`` = 10):
+#: ``before``: before planning steps 10, 20, 30, ahead of the targets' choice there;
+#: ``reference``: after planning steps 0, 10, 20, 30 (``pipeline.py: step``), and the
+#: targets' next choice still sees the buffer as it was (the reference refreshes its
+#: list of unseen cells only at the next view).
+SEEN_RESETS = ("before", "reference")
 
 
 @dataclass(frozen=True)
@@ -25,6 +39,7 @@ class EpisodeConfig:
     map: str = "philly_cc"
     policy: str = "nerf-mi"
     target_policy: str = "active"
+    evasive_edges_per_step: int = 1  # speed of the "evasive" targets, graph edges per step
     targets: int = 4
     seed: int = 88
     # protocol (paper, "Simulation Experiments")
@@ -33,14 +48,24 @@ class EpisodeConfig:
     control_steps: int = 30
     turn_steps: int = 10  # of each leg's control steps, those spent on the final yaw turn
     seen_reset_every: int = 10  # planning steps between resets of the active targets' buffer
+    seen_reset: str = "before"  # when in the planning step (SEEN_RESETS)
     # sensing
     width_px: int = 320
     height_px: int = 320
     hfov_deg: float = 90.0
     detect_prob: float = 0.95
     false_alarm_prob: float = 1e-3
+    # the reference's game: a target is a screen-space point, detectable and seen to 1000 m
+    detect_rule: str = "point"  # sim.world.DETECT_RULES: "point" or "pixels" (physical)
+    detect_range_m: float = 1000.0
+    seen_range_m: float = 0.0  # cells count as seen this far; 0 = the detection range
     # tracking
     kernel: str = DEFAULT_KERNEL
+    motion_rule: str = DEFAULT_MOTION_RULE  # tracking.MOTION_RULES
+    # the estimate whose error the progress bar and summary show; metrics.csv has both
+    estimator: str = DEFAULT_ESTIMATOR  # tracking.ESTIMATORS
+    # stationary targets: filters skip the motion step (the reference does the same)
+    predict_stationary: bool = False
     # control steps between motion predictions of the filters: the ring kernel moves mass
     # two cells per application, targets walk one edge per step
     predict_every: int = 1
@@ -76,9 +101,22 @@ class EpisodeConfig:
             f"unknown target policy {self.target_policy!r}; choose one of "
             f"{', '.join(TARGET_POLICIES)}",
         )
+        for name, valid in (
+            ("kernel", KERNELS),
+            ("motion_rule", MOTION_RULES),
+            ("estimator", ESTIMATORS),
+            ("detect_rule", DETECT_RULES),
+            ("seen_reset", SEEN_RESETS),
+        ):
+            _require(
+                getattr(self, name) in valid,
+                f"unknown {_flag(name)} {getattr(self, name)!r}; choose one of "
+                f"{', '.join(valid)}",
+            )
         _require(
-            self.kernel in KERNELS,
-            f"unknown motion kernel {self.kernel!r}; choose one of {', '.join(KERNELS)}",
+            self.detect_range_m > 0 and self.seen_range_m >= 0,
+            "--detect-range-m must be positive and --seen-range-m >= 0 (0: the detection "
+            "range)",
         )
         for name in (
             "targets",
@@ -92,6 +130,7 @@ class EpisodeConfig:
             "n_yaws",
             "seen_reset_every",
             "predict_every",
+            "evasive_edges_per_step",
         ):
             _require(
                 getattr(self, name) > 0,
@@ -132,6 +171,19 @@ class EpisodeConfig:
     @property
     def objective(self) -> str:
         return "map" if self.policy.endswith("-map") else "mi"
+
+    @property
+    def predicts(self) -> bool:
+        """Whether the filters take motion steps at all."""
+        return self.predict_stationary or self.target_policy != "stationary"
+
+    def seen_reset_before(self, planning_step: int) -> bool:
+        """Whether the seen buffer is emptied at the start of ``planning_step`` (after
+        the targets' choice under ``reference``, before it under ``before``)."""
+        k, every = planning_step, self.seen_reset_every
+        if self.seen_reset == "reference":
+            return k >= 1 and (k - 1) % every == 0
+        return k > 0 and k % every == 0
 
     @property
     def total_steps(self) -> int:

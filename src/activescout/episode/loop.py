@@ -1,9 +1,12 @@
 """The episode: survey, then planning steps of control steps, every step recorded.
 
-One control step: the targets move one graph edge, the scout moves to its next pose,
-renders RGB-D, detects the targets it can see, and every filter predicts and updates.
-One planning step: the belief learns from what was seen, candidate views are scored
-and one is chosen, and a minimum-snap trajectory to it fills the next control steps.
+One planning step (the survey counts as one for the targets): the targets make their
+choice for the leg (``TargetPolicy.plan``), the belief learns from what was seen,
+candidate views are scored and one is chosen, and a minimum-snap trajectory to it fills
+the next control steps. One control step: the targets move along the graph, the scout
+moves to its next pose, renders RGB-D, detects the targets it can see, and every filter
+predicts (unless the targets are stationary and ``predict_stationary`` is off) and
+updates.
 
 The episode owns the one random generator; the same seed and config give the same run.
 """
@@ -27,8 +30,8 @@ from activescout.maps import CityMap
 from activescout.planning.trajectory import plan_trajectory
 from activescout.recording.metrics import tracking_errors_m
 from activescout.sim import World
-from activescout.targets import TARGET_POLICIES, SeenBuffer
-from activescout.tracking import MultiTargetTracker, make_kernel
+from activescout.targets import SeenBuffer, TargetPolicy, make_target_policy
+from activescout.tracking import ESTIMATORS, MultiTargetTracker, make_kernel
 
 ProgressFn = Callable[[int, int, float], None]
 
@@ -57,7 +60,13 @@ class Episode:
         self.city = city
         self.rng = np.random.default_rng(config.seed)
         self.intrinsics = Intrinsics(config.width_px, config.height_px, config.hfov_deg)
-        self.world = World(city, self.intrinsics)
+        self.world = World(
+            city,
+            self.intrinsics,
+            detect_rule=config.detect_rule,
+            detect_range_m=config.detect_range_m,
+            seen_range_m=config.seen_range_m,
+        )
         vis = (
             self.intrinsics.scaled(config.visibility_px)
             if config.visibility_px
@@ -66,9 +75,12 @@ class Episode:
         self.visibility_intrinsics = vis
         self.belief = belief or GroundTruthMap(self.world, vis, config.n_yaws)
         self.tracker = MultiTargetTracker(
-            city.grid, make_kernel(config.kernel), detect_prob=config.detect_prob
+            city.grid,
+            make_kernel(config.kernel),
+            detect_prob=config.detect_prob,
+            motion_rule=config.motion_rule,
         )
-        self.targets = TARGET_POLICIES[config.target_policy]()
+        self.targets = target_policy_for(config)
         self.seen = SeenBuffer(city.grid.n_cells)
         self.planner = ScoutPlanner(
             objective=config.objective,
@@ -87,17 +99,26 @@ class Episode:
     # -- the loop ---------------------------------------------------------------------
     def run(self) -> np.ndarray:
         """Run to the end; returns the (steps, targets) tracking-error table."""
-        self.state.target_cells = self.targets.reset(self.rng, self.city, self.config.targets)
+        cfg = self.config
+        self.state.target_cells = self.targets.reset(self.rng, self.city, cfg.targets)
         start = free_position_near(self.world, np.array(self._survey_position()))
-        for pose in survey_poses(start, self.city.scene, self.config.survey_images, self.rng):
+        self._targets_plan()
+        for pose in survey_poses(start, self.city.scene, cfg.survey_images, self.rng):
             self._control_step(pose)
-        for k in range(self.config.planning_steps):
+        for k in range(cfg.planning_steps):
             self.state.planning_step = k
-            if k % self.config.seen_reset_every == 0 and k > 0:
+            reset = cfg.seen_reset_before(k)
+            if reset and cfg.seen_reset == "before":
+                self.seen.reset()
+            self._targets_plan()
+            if reset and cfg.seen_reset == "reference":
                 self.seen.reset()
             for pose in self._plan_leg():
                 self._control_step(pose)
         return np.array(self.state.errors_m)
+
+    def _targets_plan(self) -> None:
+        self.targets.plan(self.state.target_cells, self.seen.mask, self.rng)
 
     def _survey_position(self) -> tuple[float, float, float]:
         x, y, _ = self.city.scene.start_m
@@ -114,23 +135,30 @@ class Episode:
         self.world.set_targets(true_m)
         with timer("render"):
             rgb, depth_m = self.world.render(pose)
-            detections = self.world.detect(pose, self.rng, detect_prob=cfg.detect_prob)
+            detections = self.world.detect(
+                pose, self.rng, detect_prob=cfg.detect_prob, intrinsics=self.visibility_intrinsics
+            )
             visible = self.world.visible_cells(
                 pose,
                 intrinsics=self.visibility_intrinsics,
-                max_range_m=self.world.detection_range_m,
+                max_range_m=self.world.seen_range_m,
             )
         with timer("filter"):
             self.tracker.step(
                 visible,
                 {d.target_index: d.position_m[:2] for d in detections},
-                predict=state.step % cfg.predict_every == 0,
+                predict=cfg.predicts and state.step % cfg.predict_every == 0,
             )
             self.seen.mark(visible)
-            estimates_m = self.tracker.estimates(np.arange(cfg.targets))
+            by_estimator = {
+                name: self.tracker.estimates(np.arange(cfg.targets), name) for name in ESTIMATORS
+            }
         with timer("belief"):
             self.belief.observe(rgb, depth_m, pose)
-        errors_m = tracking_errors_m(true_m[:, :2], estimates_m)
+        errors_by_estimator = {
+            name: tracking_errors_m(true_m[:, :2], est) for name, est in by_estimator.items()
+        }
+        estimates_m, errors_m = by_estimator[cfg.estimator], errors_by_estimator[cfg.estimator]
         state.errors_m.append(errors_m)
         self.recorder.control_step(
             step=state.step,
@@ -141,6 +169,8 @@ class Episode:
             true_m=true_m,
             estimates_m=estimates_m,
             errors_m=errors_m,
+            estimates_by_estimator=by_estimator,
+            errors_by_estimator=errors_by_estimator,
             detections=detections,
             visible=visible,
             tracker=self.tracker,
@@ -201,6 +231,14 @@ class Episode:
                 "buildings; the scout held position instead",
             )
         return poses
+
+
+def target_policy_for(config: EpisodeConfig) -> TargetPolicy:
+    """The config's target policy with its options."""
+    options = {}
+    if config.target_policy == "evasive":
+        options["edges_per_step"] = config.evasive_edges_per_step
+    return make_target_policy(config.target_policy, **options)
 
 
 class _Timer:

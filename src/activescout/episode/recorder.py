@@ -17,6 +17,17 @@ STEP_PHASES = ("targets", "render", "filter", "belief", "recording")
 FILTER_FLOOR = 1e-3  # filter cells below this fraction of their filter's peak are not logged
 
 
+def _estimator_columns(estimates: dict, errors: dict) -> dict:
+    """``est_{name}_x_{i}``, ``est_{name}_y_{i}``, ``error_{name}_m_{i}`` of every estimator
+    (the plain ``est_x_{i}`` / ``error_m_{i}`` columns are those of the config's one)."""
+    row = {}
+    for name, est in estimates.items():
+        for i, (e, err) in enumerate(zip(est, errors[name], strict=True)):
+            row.update({f"est_{name}_x_{i}": e[0], f"est_{name}_y_{i}": e[1],
+                        f"error_{name}_m_{i}": err})
+    return row
+
+
 class EpisodeRecorder:
     def __init__(
         self,
@@ -60,6 +71,8 @@ class EpisodeRecorder:
         tracker,
         seen_fraction,
         timings,
+        estimates_by_estimator=None,
+        errors_by_estimator=None,
     ) -> None:
         t0 = time.perf_counter()
         if self.record_images:
@@ -75,8 +88,10 @@ class EpisodeRecorder:
         self.log.points("/tracking/visible_cells", step, seen)
         self.log.end_step()
         timings = {**timings, "recording": time.perf_counter() - t0}
-        self.metrics.write(self._row(step, planning_step, pose, true_m, estimates_m, errors_m,
-                                     detections, seen_fraction, timings))
+        row = self._row(step, planning_step, pose, true_m, estimates_m, errors_m, detections,
+                        seen_fraction, timings)
+        row.update(_estimator_columns(estimates_by_estimator or {}, errors_by_estimator or {}))
+        self.metrics.write(row)
         self.steps_done = step + 1
 
     def _filters(self, step: int, tracker) -> None:

@@ -21,7 +21,14 @@ import pandas as pd
 
 from activescout.report import plots
 from activescout.report.runs import Run, load_runs
-from activescout.report.table import runs_table, to_latex, to_markdown, tracking_table, with_paper
+from activescout.report.table import (
+    check_estimator,
+    runs_table,
+    to_latex,
+    to_markdown,
+    tracking_table,
+    with_paper,
+)
 
 CityLoader = Callable[[str], object]
 
@@ -49,16 +56,19 @@ def write_report(
     plots_per_run: bool = True,
     city_loader: CityLoader | None = None,
     jobs: int = 1,
+    estimator: str = "mean",
 ) -> Report:
     """Read the runs at or below ``paths`` and write the report into ``out_dir``.
 
     ``jobs`` > 1 draws the per-run figures in that many forked processes (matplotlib is
-    single-threaded; the figures are independent)."""
+    single-threaded; the figures are independent). ``estimator``: whose TE the tables
+    give (``report.table``)."""
+    check_estimator(estimator)
     runs = load_runs(paths)
     out = Path(out_dir) if out_dir else default_out_dir(paths)
     out.mkdir(parents=True, exist_ok=True)
     warnings = [w for run in runs for w in run.warnings]
-    per_run = runs_table(runs)
+    per_run = runs_table(runs, estimator)
     table = tracking_table(per_run)
     if compare_paper:
         table = with_paper(table)

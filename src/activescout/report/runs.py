@@ -24,6 +24,9 @@ from activescout.recording import run_folder as rf
 from activescout.recording.metrics import tracking_error_summary
 
 ERROR_COLUMN = re.compile(r"^error_m_(\d+)$")
+#: The estimators a run records (``error_{name}_m_{i}`` columns beside ``error_m_{i}``, the
+#: config's own); a run recorded before they existed has the posterior mean only.
+ESTIMATORS = ("mean", "top500")
 
 
 @dataclass
@@ -81,15 +84,29 @@ class Run:
     def target_ids(self) -> list[int]:
         return sorted(int(m.group(1)) for c in self.metrics.columns if (m := ERROR_COLUMN.match(c)))
 
-    def errors_m(self) -> np.ndarray:
-        """(steps, targets) planar tracking error e_it."""
-        return self.metrics[[f"error_m_{i}" for i in self.target_ids]].to_numpy(np.float64)
+    @property
+    def estimator(self) -> str:
+        """The estimator of the run's own ``error_m_{i}`` columns (its config's)."""
+        return str(self.config.get("estimator", "mean"))
 
-    def tracking_error(self) -> dict[str, float]:
-        """TE mean / min / max of this run (the one definition, recording.metrics)."""
-        if self.steps == 0 or self.n_targets == 0:
+    def errors_m(self, estimator: str | None = None) -> np.ndarray:
+        """(steps, targets) planar tracking error e_it of ``estimator`` (default: the
+        run's own); NaN where the run did not record that estimator."""
+        if estimator is None or estimator == self.estimator:
+            columns = [f"error_m_{i}" for i in self.target_ids]
+        else:
+            columns = [f"error_{estimator}_m_{i}" for i in self.target_ids]
+        if not all(c in self.metrics for c in columns):
+            return np.full((self.steps, self.n_targets), np.nan)
+        return self.metrics[columns].to_numpy(np.float64)
+
+    def tracking_error(self, estimator: str | None = None) -> dict[str, float]:
+        """TE mean / min / max of this run (the one definition, recording.metrics) by
+        ``estimator`` (default: the run's own)."""
+        errors = self.errors_m(estimator) if self.steps and self.n_targets else np.zeros(0)
+        if errors.size == 0 or np.isnan(errors).any():
             return {"te_mean_m": np.nan, "te_min_m": np.nan, "te_max_m": np.nan}
-        return tracking_error_summary(self.errors_m())
+        return tracking_error_summary(errors)
 
     def psnr_mean_db(self) -> float:
         """PSNR on the 20 most recent images, averaged over the phases that scored it

@@ -1,6 +1,12 @@
 """The paper's Table II from runs: one row per (map, method, target policy), TE mean /
 min / max as mean +- std over the seeds present, and the number of seeds.
 
+The TE of a table is that of one estimator, named in its ``estimator`` column: ``mean``
+(default: the posterior mean, which the paper's text reports and which minimises the
+expected squared error under the filter) or ``top500`` (the weighted mean of the 500
+heaviest cells, which the paper's reference code reports). The per-run table also gives
+the TE mean of every estimator (``{name}_te_mean_m``).
+
 The standard deviation is the population one (``ddof=0``, numpy's default), so a single
 seed has std 0 rather than NaN; with the paper's 3 seeds the sample std is sqrt(3/2)
 times larger.
@@ -13,8 +19,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from activescout.errors import UserError
 from activescout.recording.metrics import all_found_step
-from activescout.report.runs import Run
+from activescout.report.runs import ESTIMATORS, Run
 
 KEYS = ["map", "method", "target_policy"]
 MEASURES = ["te_mean_m", "te_min_m", "te_max_m"]
@@ -22,8 +29,18 @@ HEADERS = {"te_mean_m": "TE mean (m)", "te_min_m": "TE min (m)", "te_max_m": "TE
 PAPER_FILE = Path(__file__).resolve().parents[1] / "data" / "paper_table2.csv"
 
 
-def runs_table(runs: list[Run]) -> pd.DataFrame:
-    """One row per run: what it was, how far it got, its TE."""
+def check_estimator(estimator: str) -> str:
+    if estimator not in ESTIMATORS:
+        raise UserError(
+            f"unknown estimator {estimator!r}; choose one of {', '.join(ESTIMATORS)}"
+        )
+    return estimator
+
+
+def runs_table(runs: list[Run], estimator: str = "mean") -> pd.DataFrame:
+    """One row per run: what it was, how far it got, its TE by ``estimator`` (and the TE
+    mean of every estimator)."""
+    check_estimator(estimator)
     rows = []
     for run in runs:
         rows.append(
@@ -37,10 +54,14 @@ def runs_table(runs: list[Run]) -> pd.DataFrame:
                 "steps": run.steps,
                 "planned_steps": (run.summary or {}).get("planned_steps", np.nan),
                 "targets": run.n_targets,
-                **run.tracking_error(),
+                "estimator": estimator,
+                **run.tracking_error(estimator),
+                **{f"{name}_te_mean_m": run.tracking_error(name)["te_mean_m"]
+                   for name in ESTIMATORS},
                 "psnr_mean_db": run.psnr_mean_db(),
                 "all_found_step_20m": (
-                    all_found_step(run.errors_m()) if run.steps and run.n_targets else None
+                    all_found_step(run.errors_m(estimator))
+                    if run.steps and run.n_targets else None
                 ),
                 "run": str(run.path),
             }
@@ -53,14 +74,15 @@ def tracking_table(per_run: pd.DataFrame) -> pd.DataFrame:
     A run with no complete step has no TE and counts as no seed."""
     per_run = per_run[per_run["te_mean_m"].notna()] if "te_mean_m" in per_run else per_run
     if per_run.empty:
-        return pd.DataFrame(columns=[*KEYS, "seeds"])
+        return pd.DataFrame(columns=[*KEYS, "estimator", "seeds"])
     grouped = per_run.groupby(KEYS, sort=True)
     out = grouped[MEASURES].agg(["mean", lambda v: float(np.std(v.to_numpy()))])
     out.columns = [m if stat == "mean" else f"{m[:-2]}_std_m" for m, stat in out.columns]
     out["seeds"] = grouped["seed"].nunique()
     out["seed_list"] = grouped["seed"].agg(lambda s: " ".join(str(v) for v in sorted(set(s))))
+    out["estimator"] = grouped["estimator"].first() if "estimator" in per_run else "mean"
     out = out.reset_index()
-    return out[[*KEYS, "seeds", *_measure_columns(), "seed_list"]]
+    return out[[*KEYS, "estimator", "seeds", *_measure_columns(), "seed_list"]]
 
 
 def paper_table() -> pd.DataFrame:
@@ -92,13 +114,14 @@ def _cell(mean: float, std: float, sep: str) -> str:
 
 def _display_rows(table: pd.DataFrame, sep: str) -> tuple[list[str], list[list[str]]]:
     compare = "paper_te_mean_m" in table.columns
-    headers = ["Map", "Method", "Targets", "Seeds", *HEADERS.values()]
+    headers = ["Map", "Method", "Targets", "Estimator", "Seeds", *HEADERS.values()]
     if compare:
         headers += [f"paper {h}" for h in HEADERS.values()]
     rows = []
     for _, r in table.iterrows():
         seeds = "-" if pd.isna(r.get("seeds")) else str(int(r["seeds"]))
-        row = [str(r["map"]), str(r["method"]), str(r["target_policy"]), seeds]
+        estimator = "-" if pd.isna(r.get("estimator")) else str(r["estimator"])
+        row = [str(r["map"]), str(r["method"]), str(r["target_policy"]), estimator, seeds]
         row += [_cell(r[m], r[f"{m[:-2]}_std_m"], sep) for m in MEASURES]
         if compare:
             row += [_cell(r[f"paper_{m}"], r[f"paper_{m[:-2]}_std_m"], sep) for m in MEASURES]
@@ -116,7 +139,7 @@ def to_markdown(table: pd.DataFrame) -> str:
 def to_latex(table: pd.DataFrame) -> str:
     """A booktabs tabular in the paper's layout (needs ``\\usepackage{booktabs}``)."""
     headers, rows = _display_rows(table, r" $\pm$ ")
-    align = "l l l r " + " ".join(["r"] * (len(headers) - 4))
+    align = "l l l l r " + " ".join(["r"] * (len(headers) - 5))
     out = [rf"\begin{{tabular}}{{{align}}}", r"\toprule", " & ".join(headers) + r" \\"]
     out.append(r"\midrule")
     previous_map = None

@@ -24,11 +24,16 @@ from activescout.camera import (
 from activescout.errors import UserError
 from activescout.maps.city import CityMap
 from activescout.sim.headless import pyrender, shared_renderer
+from activescout.sim.sensing import (
+    DEFAULT_DETECT_RULE,
+    DEFAULT_RANGE_M,
+    DETECT_RULES,
+    sensing_ranges_m,
+)
 from activescout.sim.shading import Sun, split_ground, sun_shaded, target_box
 from activescout.sim.visibility import (
     DEFAULT_TOLERANCE_M,
     MIN_TARGET_PIXELS,
-    detection_range_m,
     visible_in_depth,
     within_range,
 )
@@ -71,6 +76,9 @@ class World:
         intrinsics: Intrinsics = Intrinsics(),
         visibility_px: int = VISIBILITY_PX,
         sun: Sun = Sun(),
+        detect_rule: str = DEFAULT_DETECT_RULE,
+        detect_range_m: float = DEFAULT_RANGE_M,
+        seen_range_m: float = 0.0,
     ):
         self.city = city
         self.intrinsics = intrinsics
@@ -106,8 +114,12 @@ class World:
         self.targets_m = np.zeros((0, 3))
         #: Filter cell centres lifted to the targets' altitude: what visibility is about.
         self.cell_points_m = city.grid.points_at(city.scene.target_altitude_m)
-        #: Farthest range at which the sensor camera can detect a target (metres).
-        self.detection_range_m = detection_range_m(intrinsics, city.scene.target_size_m)
+        self.detect_rule = detect_rule
+        #: Farthest range at which the sensor camera can detect a target, and at which a
+        #: cell counts as seen (metres); see :func:`sensing_ranges_m`.
+        self.detection_range_m, self.seen_range_m = sensing_ranges_m(
+            detect_rule, detect_range_m, seen_range_m, intrinsics, city.scene.target_size_m
+        )
 
     # --- targets ---------------------------------------------------------------------
 
@@ -159,11 +171,18 @@ class World:
         rng: np.random.Generator,
         detect_prob: float = 0.95,
         min_pixels: int = MIN_TARGET_PIXELS,
+        intrinsics: Intrinsics | None = None,
     ) -> list[Detection]:
-        """Targets seen from ``pose``: at least ``min_pixels`` of a target's pixels survive
-        the depth test (segmentation pass), then a Bernoulli(``detect_prob``) draw. One
+        """Targets seen from ``pose`` by :attr:`detect_rule` (see :mod:`activescout.sim.sensing`)
+        within :attr:`detection_range_m`, then a Bernoulli(``detect_prob``) draw. One
         uniform is drawn per target every call, so the stream does not depend on what
-        is in view."""
+        is in view. ``min_pixels``: of the ``pixels`` rule; ``intrinsics``: of the
+        occluder render of the ``point`` rule (default :attr:`visibility_intrinsics`,
+        the renders that decide which cells are seen).
+
+        A detection's position is the mean of the target's back-projected pixels; a
+        ``point`` detection without a pixel of its own (a sub-pixel box) is at the
+        target's centre, where the reference's point sprite back-projects."""
         if not 0.0 <= detect_prob <= 1.0:
             raise ValueError(f"detect_prob must be in [0, 1], got {detect_prob}")
         pose = self.check_poses(pose).reshape(5)
@@ -184,8 +203,21 @@ class World:
         points = origins[hit] + depth_m[hit][:, None] * directions[hit]
         sums = np.stack([np.bincount(pixel_ids, points[:, k], n_targets) for k in range(3)], 1)
         draws = rng.random(n_targets) < detect_prob
-        detected = np.flatnonzero((counts >= min_pixels) & draws)
-        return [Detection(int(i), sums[i] / counts[i], int(counts[i])) for i in detected]
+        in_range = within_range(self.targets_m, pose, self.detection_range_m)
+        if self.detect_rule == "point":
+            occluders = self._depth(pose, intrinsics or self.visibility_intrinsics,
+                                    {self._occluders: 0})
+            detectable = visible_in_depth(
+                occluders, pose, intrinsics or self.visibility_intrinsics, self.targets_m
+            )
+        else:
+            detectable = counts >= min_pixels
+        detected = np.flatnonzero(detectable & in_range & draws)
+        return [
+            Detection(int(i), sums[i] / counts[i] if counts[i] else self.targets_m[i].copy(),
+                      int(counts[i]))
+            for i in detected
+        ]
 
     def visible_cells(
         self,
@@ -303,4 +335,11 @@ def _seg_colour(index: int) -> tuple[int, int, int]:
     return (code % 256, code // 256, 0)
 
 
-__all__ = ["SKY_DEPTH_M", "Detection", "InvalidPoseError", "World"]
+__all__ = [
+    "DETECT_RULES",
+    "SKY_DEPTH_M",
+    "Detection",
+    "InvalidPoseError",
+    "World",
+    "sensing_ranges_m",
+]

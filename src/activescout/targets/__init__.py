@@ -1,8 +1,9 @@
-"""Targets: policies that move ground targets one graph edge per control step."""
+"""Targets: policies that move ground targets along the ground graph."""
 
 from activescout.targets.policies import (
     TARGET_POLICIES,
     ActiveHiding,
+    EvasiveHiding,
     GoalSeeking,
     RandomWalk,
     SeenBuffer,
@@ -14,6 +15,7 @@ from activescout.targets.policies import (
 __all__ = [
     "TARGET_POLICIES",
     "ActiveHiding",
+    "EvasiveHiding",
     "GoalSeeking",
     "RandomWalk",
     "SeenBuffer",

@@ -1,16 +1,18 @@
 """Ground-target policies: how the targets walk the city's ground graph.
 
 Targets live on graph nodes (= filter-grid cells, see :mod:`activescout.maps.grid`)
-and move at most one graph edge per control step. A policy is stateful (paths,
-goals) and is driven by the episode:
+and move at most one graph edge per control step (``evasive``: a set number). A policy
+is stateful (paths, goals) and is driven by the episode:
 
     policy = TARGET_POLICIES["active"]()
     cells = policy.reset(rng, city, n_targets)      # (m,) start cells
-    for each control step:
-        cells = policy.step(cells, seen, rng)       # seen: (N,) cells the scout has seen
+    for each planning step (the survey counts as one):
+        policy.plan(cells, seen, rng)               # decisions made once per leg
+        for each control step of it:
+            cells = policy.step(cells, seen, rng)   # seen: (N,) cells the scout has seen
 
-``seen`` matters only to ``active`` targets; the episode owns the seen buffer (see
-:class:`SeenBuffer`) and its reset every 10 planning steps.
+``seen`` matters only to ``active`` and ``evasive`` targets; the episode owns the seen
+buffer (see :class:`SeenBuffer`) and its resets.
 """
 
 from __future__ import annotations
@@ -45,14 +47,25 @@ class TargetPolicy:
             )
         return rng.choice(nodes, size=n_targets, replace=False)
 
+    def plan(self, cells: np.ndarray, seen: np.ndarray, rng: np.random.Generator) -> None:
+        """Called once at the start of every planning step (and of the survey), before its
+        control steps; policies that decide per control step ignore it."""
+        self._plan(np.asarray(cells, dtype=int), self._check_seen(seen), rng)
+
     def step(self, cells: np.ndarray, seen: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Move every target at most one graph edge. ``cells`` (m,) int, ``seen`` (N,) bool;
-        returns the new (m,) cells."""
+        """One control step: move every target along the graph. ``cells`` (m,) int,
+        ``seen`` (N,) bool; returns the new (m,) cells."""
         cells = np.asarray(cells, dtype=int)
+        return np.asarray(self._move(cells, self._check_seen(seen), rng), dtype=int)
+
+    def _check_seen(self, seen: np.ndarray) -> np.ndarray:
         seen = np.asarray(seen, dtype=bool)
         if seen.shape != (self.n_cells,):
             raise ValueError(f"seen must have shape ({self.n_cells},), got {seen.shape}")
-        return np.asarray(self._move(cells, seen, rng), dtype=int)
+        return seen
+
+    def _plan(self, cells: np.ndarray, seen: np.ndarray, rng: np.random.Generator) -> None:
+        return None
 
     def _move(self, cells: np.ndarray, seen: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         raise NotImplementedError
@@ -129,27 +142,95 @@ class GoalSeeking(_PathFollower):
         return int(rng.choice(reachable)) if len(reachable) else -1
 
 
-class ActiveHiding(_PathFollower):
-    """Targets that hide from the scout (the paper's "active" policy).
+class ActiveHiding(TargetPolicy):
+    """Targets that hide from the scout: the paper's "active" policy, as its reference
+    code plays it (``scripts/target.py``, ``pipeline.py: rollout``).
 
-    Each target walks by Dijkstra to a node the scout has not seen, chosen uniformly
-    among the ``k_nearest`` unseen nodes by graph distance (its own node counts, so a
-    target on unseen ground tends to stay near it). It re-chooses when it reaches its
-    goal or the goal becomes seen. When every reachable node is seen it random-walks
-    (``when_all_seen="random-walk"``) or stays (``"stay"``).
+    Once per planning step (:meth:`plan`) each target draws a goal uniformly among the
+    ``k_nearest`` walkable cells nearest to it by Euclidean distance that the scout has
+    not seen (its own cell counts, at distance 0), takes the shortest path there on the
+    8-connected ground graph, cut after ``max_edges`` edges, and walks it one node per
+    control step; then it waits where it is for the rest of the planning step. It reacts
+    to the scout's views only at the next planning step. With nothing unseen left it
+    stays. Goals are drawn among walkable cells (the component targets live in), so a
+    goal is always reachable; the reference draws among all free cells and stays put
+    when the goal is a sealed courtyard.
     """
 
     name = "active"
 
-    def __init__(self, k_nearest: int = 10, when_all_seen: str = "random-walk") -> None:
+    def __init__(self, k_nearest: int = 20, max_edges: int = 20) -> None:
+        if k_nearest < 1 or max_edges < 1:
+            raise ValueError(
+                f"k_nearest and max_edges must be >= 1, got {k_nearest} and {max_edges}"
+            )
+        self.k_nearest = k_nearest
+        self.max_edges = max_edges
+
+    def reset(self, rng, city, n_targets):
+        cells = super().reset(rng, city, n_targets)
+        self.centres_m = city.grid.centres_m
+        self.goals = cells.copy()
+        self.paths: list[list[int]] = [[] for _ in range(n_targets)]
+        return cells
+
+    def _plan(self, cells, seen, rng):
+        unseen = np.flatnonzero(self.walkable & ~seen)
+        self.goals = cells.copy()
+        self.paths = [[] for _ in cells]
+        if not len(unseen) or not len(cells):
+            return
+        # (m, U) distances from every target to every unseen cell, in one expression.
+        d_m = np.linalg.norm(self.centres_m[unseen][None] - self.centres_m[cells][:, None], axis=-1)
+        k = min(self.k_nearest, len(unseen))
+        nearest = np.argpartition(d_m, k - 1, axis=1)[:, :k]  # (m, k), any order
+        nearest.sort(axis=1)  # the draw below must not depend on argpartition's order
+        pick = nearest[np.arange(len(cells)), rng.integers(0, k, size=len(cells))]
+        self.goals = unseen[pick]
+        _, pred = csgraph.dijkstra(self.graph, indices=cells, return_predecessors=True)
+        pred = np.atleast_2d(pred)
+        for i, (cell, goal) in enumerate(zip(cells, self.goals, strict=True)):
+            self.paths[i] = trace_path(pred[i], cell, goal)[: self.max_edges]
+
+    def _move(self, cells, seen, rng):
+        new = cells.copy()
+        for i, path in enumerate(self.paths):
+            if path:
+                new[i] = path.pop(0)
+        return new
+
+
+class EvasiveHiding(_PathFollower):
+    """Targets that hide from the scout continuously (a harder game than the paper's).
+
+    Each control step every target walks ``edges_per_step`` graph edges by Dijkstra to
+    a node the scout has not seen, chosen uniformly among the ``k_nearest`` unseen nodes
+    by graph distance (its own node counts, so a target on unseen ground tends to stay
+    near it). It re-chooses when it reaches its goal or the goal becomes seen, so it
+    reacts to the scout's views at once. When every reachable node is seen it
+    random-walks (``when_all_seen="random-walk"``) or stays (``"stay"``).
+    """
+
+    name = "evasive"
+
+    def __init__(self, k_nearest: int = 10, when_all_seen: str = "random-walk",
+                 edges_per_step: int = 1) -> None:
         if k_nearest < 1:
             raise ValueError(f"k_nearest must be >= 1, got {k_nearest}")
+        if edges_per_step < 1:
+            raise ValueError(f"edges_per_step must be >= 1, got {edges_per_step}")
         if when_all_seen not in ("random-walk", "stay"):
             raise ValueError(
                 f"when_all_seen must be 'random-walk' or 'stay', got {when_all_seen!r}"
             )
         self.k_nearest = k_nearest
         self.when_all_seen = when_all_seen
+        self.edges_per_step = edges_per_step
+
+    def _move(self, cells, seen, rng):
+        for _ in range(self.edges_per_step):
+            cells = super()._move(cells, seen, rng)
+        return cells
 
     def _needs_goal(self, cells, seen):
         has_goal = self.goals >= 0
@@ -209,7 +290,8 @@ class SeenBuffer:
     """Cells the scout has seen since the last reset (what active targets avoid).
 
     The episode marks each control step's visible cells and calls :meth:`reset` every
-    10 planning steps (the paper), so targets may return to old hiding places."""
+    10 planning steps (the paper; ``EpisodeConfig.seen_reset`` says when exactly), so
+    targets may return to old hiding places."""
 
     def __init__(self, n_cells: int) -> None:
         self._mask = np.zeros(n_cells, dtype=bool)
@@ -233,7 +315,7 @@ class SeenBuffer:
 
 #: Target policies by CLI name.
 TARGET_POLICIES: dict[str, type[TargetPolicy]] = {
-    cls.name: cls for cls in (Stationary, RandomWalk, GoalSeeking, ActiveHiding)
+    cls.name: cls for cls in (Stationary, RandomWalk, GoalSeeking, ActiveHiding, EvasiveHiding)
 }
 
 

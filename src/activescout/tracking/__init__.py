@@ -1,6 +1,12 @@
 """Tracking: grid Bayes filters over the filter grid, one per found target plus a spare."""
 
-from activescout.tracking.filter import GridBayesFilter
+from activescout.tracking.filter import (
+    DEFAULT_ESTIMATOR,
+    DEFAULT_MOTION_RULE,
+    ESTIMATORS,
+    MOTION_RULES,
+    GridBayesFilter,
+)
 from activescout.tracking.kernels import (
     DEFAULT_KERNEL,
     KERNELS,
@@ -11,6 +17,10 @@ from activescout.tracking.kernels import (
 from activescout.tracking.tracker import MultiTargetTracker
 
 __all__ = [
+    "DEFAULT_ESTIMATOR",
+    "DEFAULT_MOTION_RULE",
+    "ESTIMATORS",
+    "MOTION_RULES",
     "DEFAULT_KERNEL",
     "KERNELS",
     "GridBayesFilter",

@@ -4,6 +4,26 @@ The weights are one ``(F, N)`` array: F filters over the N cells of a
 :class:`~activescout.maps.FilterGrid` (flattened row-major over ``(ny, nx)``). Cells
 inside buildings hold zero, every row sums to 1. Every operation works on the whole
 bank at once (no loop over filters or cells).
+
+Motion rules (:data:`MOTION_RULES`, one predict step = one application of the kernel):
+
+* ``mass-keeping`` (default): a target cannot enter a building, so the kernel mass that
+  leaves a source cell s is shared among the free cells it reaches only: the kernel is
+  renormalised per source cell, ``w' = free * conv(w / Z, K)`` with
+  ``Z(s) = sum_d K(d) free(s + d) = correlate(free, K)(s)``, the free mass the kernel of
+  s reaches (cells off the grid count as not free, so no mass leaves the grid). A free
+  cell whose kernel reaches no free cell keeps its mass. Nothing is lost to buildings
+  and nothing is pushed towards open space: a cell with a building beside it passes
+  its whole mass on, as a cell in an open square does.
+* ``masked``: convolve, zero the cells inside buildings, renormalise the row. The mass
+  a cell sends into buildings is lost, and the renormalisation hands it to every cell in
+  proportion to its weight, i.e. mostly to the open areas that lost little.
+* ``unmasked``: convolve, renormalise, no building mask (the paper's reference code):
+  mass walks into buildings and stays there until an update or a step moves it out.
+
+Estimators (:data:`ESTIMATORS`): ``mean``, the posterior mean over all cells (the
+paper's text), and ``top500``, the weighted mean of the 500 highest-weight cells,
+renormalised (the paper's reference code).
 """
 
 from __future__ import annotations
@@ -17,6 +37,13 @@ from activescout.tracking.kernels import validate_kernel
 #: Rows whose mass falls below this after an update are treated as all-zero.
 _MIN_ROW_MASS = 1e-300
 
+MOTION_RULES = ("mass-keeping", "masked", "unmasked")
+DEFAULT_MOTION_RULE = "mass-keeping"
+#: Cells of the ``top500`` estimator.
+TOP_CELLS = 500
+ESTIMATORS = ("mean", "top500")
+DEFAULT_ESTIMATOR = "mean"
+
 
 class GridBayesFilter:
     """F grid Bayes filters sharing one grid and one motion kernel.
@@ -29,10 +56,16 @@ class GridBayesFilter:
         detection_sigma_m: standard deviation (metres) of the narrow Gaussian likelihood
             around a detection's position; default half the smaller cell side, so a
             detection lands on its own cell and, in part, the nearest neighbours.
+        motion_rule: how :meth:`predict` treats buildings, one of :data:`MOTION_RULES`.
     """
 
     def __init__(self, grid: FilterGrid, n_filters: int, kernel: np.ndarray,
-                 detect_prob: float = 0.95, detection_sigma_m: float | None = None) -> None:
+                 detect_prob: float = 0.95, detection_sigma_m: float | None = None,
+                 motion_rule: str = DEFAULT_MOTION_RULE) -> None:
+        if motion_rule not in MOTION_RULES:
+            raise ValueError(
+                f"unknown motion rule {motion_rule!r}; choose one of {', '.join(MOTION_RULES)}"
+            )
         if n_filters < 0:
             raise ValueError(f"n_filters must be >= 0, got {n_filters}")
         if not 0.0 < detect_prob <= 1.0:
@@ -47,9 +80,11 @@ class GridBayesFilter:
         )
         if self.detection_sigma_m <= 0:
             raise ValueError(f"detection_sigma_m must be positive, got {detection_sigma_m}")
+        self.motion_rule = motion_rule
         self._free = grid.free.astype(np.float64)  # (N,)
         self._uniform = self._free / self._free.sum()
         self._weights = np.tile(self._uniform, (n_filters, 1))
+        self._reach, self._stuck = self._free_reach()
 
     # --- state --------------------------------------------------------------------------
 
@@ -69,22 +104,38 @@ class GridBayesFilter:
         self._weights = np.vstack([self._weights, self._uniform[None]])
         return self.n_filters - 1
 
-    def estimate(self) -> np.ndarray:
-        """(F, 2) posterior mean position of every filter, metres."""
-        return self._weights @ self.grid.centres_m
+    def estimate(self, estimator: str = DEFAULT_ESTIMATOR) -> np.ndarray:
+        """(F, 2) position estimate of every filter, metres: the posterior mean
+        (``mean``) or the renormalised mean of the :data:`TOP_CELLS` heaviest cells
+        (``top500``)."""
+        if estimator == "mean":
+            return self._weights @ self.grid.centres_m
+        if estimator != "top500":
+            raise ValueError(
+                f"unknown estimator {estimator!r}; choose one of {', '.join(ESTIMATORS)}"
+            )
+        k = min(TOP_CELLS, self.grid.n_cells)
+        top = np.argpartition(self._weights, self.grid.n_cells - k, axis=1)[:, -k:]  # (F, k)
+        w = np.take_along_axis(self._weights, top, axis=1)
+        mass = w.sum(axis=1, keepdims=True)
+        w = np.divide(w, mass, out=np.full_like(w, 1.0 / k), where=mass > 0)
+        return np.einsum("fk,fkd->fd", w, self.grid.centres_m[top])
 
     # --- Bayes steps --------------------------------------------------------------------
 
     def predict(self) -> None:
-        """Motion update: convolve every filter with the kernel (mass that leaves the grid
-        is lost), zero the cells inside buildings, renormalise."""
+        """Motion update of every filter by :attr:`motion_rule` (module docstring)."""
         if self.n_filters == 0:
             return
-        ny, nx = self.grid.shape
-        images = self._weights.reshape(-1, ny, nx)
-        # A (1, k, k) kernel convolves each filter image on its own, in one call.
-        moved = ndimage.convolve(images, self.kernel[None], mode="constant", cval=0.0)
-        self._weights = moved.reshape(self.n_filters, -1) * self._free
+        weights = self._weights
+        if self.motion_rule == "mass-keeping":
+            weights = weights / self._reach  # 0 in buildings and where nothing is reached
+        moved = self._convolve(weights)
+        if self.motion_rule == "mass-keeping":
+            moved = moved * self._free + self._weights * self._stuck
+        elif self.motion_rule == "masked":
+            moved *= self._free
+        self._weights = moved
         self._normalise(no_mass=np.broadcast_to(self._uniform, self._weights.shape))
 
     def update(self, visibility: np.ndarray,
@@ -125,6 +176,28 @@ class GridBayesFilter:
         self._normalise(no_mass=fallback)
 
     # --- helpers ------------------------------------------------------------------------
+
+    def _convolve(self, weights: np.ndarray) -> np.ndarray:
+        """(F, N) -> (F, N): every row's image convolved with the kernel, mass sent off
+        the grid dropped; a (1, k, k) kernel convolves each image on its own, in one call."""
+        ny, nx = self.grid.shape
+        images = weights.reshape(-1, ny, nx)
+        moved = ndimage.convolve(images, self.kernel[None], mode="constant", cval=0.0)
+        return moved.reshape(len(weights), -1)
+
+    def _free_reach(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(reach, stuck)``, both (N,): the free mass ``Z(s)`` the kernel of each free
+        cell s reaches (``inf`` in buildings and where it is 0, so that ``w / reach`` is 0
+        there), and 1.0 on the free cells whose kernel reaches no free cell.
+
+        ``convolve`` sends the mass of s to ``s + d`` with weight ``K[c + d]``, so
+        ``Z(s) = sum_d K[c + d] free(s + d)``, which is ``correlate(free, K)``."""
+        ny, nx = self.grid.shape
+        free = self._free.reshape(ny, nx)
+        reach = ndimage.correlate(free, self.kernel, mode="constant", cval=0.0).ravel()
+        reached = (reach > 1e-12) & (self._free > 0)
+        stuck = ((self._free > 0) & ~reached).astype(np.float64)
+        return np.where(reached, reach, np.inf), stuck
 
     def _detection_likelihood(self, xy_m: np.ndarray) -> np.ndarray:
         """(D, N) likelihood ``p_d N(c; z, sigma^2)`` over free cells for D detections.

@@ -12,14 +12,14 @@ from __future__ import annotations
 import numpy as np
 
 from activescout.maps.grid import FilterGrid
-from activescout.tracking.filter import GridBayesFilter
+from activescout.tracking.filter import DEFAULT_ESTIMATOR, DEFAULT_MOTION_RULE, GridBayesFilter
 
 
 class MultiTargetTracker:
     """Filters keyed by target id, always with one spare (the last row).
 
     Args:
-        grid, kernel, detect_prob, detection_sigma_m: as for
+        grid, kernel, detect_prob, detection_sigma_m, motion_rule: as for
             :class:`~activescout.tracking.filter.GridBayesFilter`.
     """
 
@@ -29,8 +29,10 @@ class MultiTargetTracker:
         kernel: np.ndarray,
         detect_prob: float = 0.95,
         detection_sigma_m: float | None = None,
+        motion_rule: str = DEFAULT_MOTION_RULE,
     ) -> None:
-        self.bank = GridBayesFilter(grid, 1, kernel, detect_prob, detection_sigma_m)
+        self.bank = GridBayesFilter(grid, 1, kernel, detect_prob, detection_sigma_m,
+                                    motion_rule)
         self._row_of: dict[int, int] = {}
         self._row_ids: list[int | None] = [None]
 
@@ -70,11 +72,11 @@ class MultiTargetTracker:
         rows = {self._row_of[int(t)]: np.asarray(z, float) for t, z in detections.items()}
         self.bank.update(visibility, rows)
 
-    def estimates(self, target_ids) -> np.ndarray:
-        """(m, 2) estimated positions (metres) of the given target ids: the posterior mean
-        of a found target's filter, else of the spare (the best guess for a target never
-        seen)."""
-        means = self.bank.estimate()
+    def estimates(self, target_ids, estimator: str = DEFAULT_ESTIMATOR) -> np.ndarray:
+        """(m, 2) estimated positions (metres) of the given target ids: the ``estimator``
+        (``mean`` or ``top500``) of a found target's filter, else of the spare (the best
+        guess for a target never seen)."""
+        means = self.bank.estimate(estimator)
         rows = [self._row_of.get(int(t), self.spare_row) for t in target_ids]
         return means[rows].reshape(len(rows), 2)
 

@@ -1,0 +1,55 @@
+"""How far and by what rule the scout's camera detects targets and sees cells.
+
+Detection rules of ``World.detect`` (:data:`DETECT_RULES`):
+
+* ``point`` (default, the paper's reference code): the target is a screen-space point.
+  It is detectable when its centre is within the detection range, projects into the
+  image and is not behind a building at its pixel: the test that ``World.visible_cells``
+  applies to cell centres, so a target standing in a seen cell is detectable, which is
+  what the filters' likelihood assumes. An 8 m target at 1000 m spans 1.3 px of a
+  320 px, 90 deg image, so it needs no pixel count. The reference draws the point as an
+  8 x 8 px sprite and also detects a target whose centre is just hidden when a corner of
+  the sprite clears the silhouette; that halo is left out here.
+* ``pixels`` (physical): at least ``MIN_TARGET_PIXELS`` (4) pixels of the target's box
+  survive the depth test of a segmentation pass, which limits the range to
+  :func:`~activescout.sim.visibility.detection_range_m` (640 m for an 8 m box at 320 px).
+
+Ranges: ``detect_range_m`` (default :data:`DEFAULT_RANGE_M`, the reference's far plane)
+ends detections under both rules; cells count as seen up to ``seen_range_m``, by default
+the detection range (:func:`sensing_ranges_m`).
+"""
+
+from __future__ import annotations
+
+from activescout.camera import Intrinsics
+from activescout.sim.visibility import detection_range_m
+
+DETECT_RULES = ("point", "pixels")
+DEFAULT_DETECT_RULE = "point"
+DEFAULT_RANGE_M = 1000.0
+
+
+def sensing_ranges_m(
+    detect_rule: str,
+    detect_range_m: float,
+    seen_range_m: float,
+    intrinsics: Intrinsics,
+    target_size_m: float,
+) -> tuple[float, float]:
+    """``(detection range, seen range)`` in metres for a detection rule.
+
+    The ``point`` rule detects up to ``detect_range_m``; the ``pixels`` rule also stops
+    where a target covers fewer than ``MIN_TARGET_PIXELS`` (4) pixels. ``seen_range_m``
+    0 means "the detection range": beyond it a cell in plain view is not seen for
+    tracking, because a target standing there could not be detected, and counting it as
+    seen would let the filters drain mass from where targets can be."""
+    if detect_rule not in DETECT_RULES:
+        raise ValueError(
+            f"unknown detection rule {detect_rule!r}; choose one of {', '.join(DETECT_RULES)}"
+        )
+    if detect_range_m <= 0 or seen_range_m < 0:
+        raise ValueError("detect_range_m must be positive and seen_range_m non-negative")
+    detect_m = float(detect_range_m)
+    if detect_rule == "pixels":
+        detect_m = min(detect_m, detection_range_m(intrinsics, target_size_m))
+    return detect_m, float(seen_range_m) if seen_range_m else detect_m
