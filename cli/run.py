@@ -8,7 +8,13 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from activescout.episode.config import EpisodeConfig, load_config_file
+from activescout.episode.config import (
+    SCOUT_POLICIES,
+    EpisodeConfig,
+    available_presets,
+    load_config_file,
+    load_preset,
+)
 from activescout.recording.run_folder import default_run_dir
 
 
@@ -17,7 +23,12 @@ def run(
         None, "--map", help="Map name (see `activescout maps`). [default: philly_cc]"
     ),
     policy: str = typer.Option(
-        None, help="Scout policy: nerf-mi, nerf-map, gt-mi, gt-map. [default: nerf-mi]"
+        None, help=f"Scout policy: {', '.join(SCOUT_POLICIES)}. [default: nerf-mi]"
+    ),
+    preset: str = typer.Option(
+        None, help=f"A shipped preset of config fields: {', '.join(available_presets())} "
+        "(the reference code's scout and filter in the same game). --config and flags "
+        "override it."
     ),
     target_policy: str = typer.Option(
         None, help="stationary, random-walk, goal, active (the paper's: a new hiding goal "
@@ -93,6 +104,7 @@ def run(
     ),
 ) -> None:
     """Simulate one episode: survey, then planning steps of control steps, all recorded."""
+    presets = load_preset(preset) if preset else {}
     values = load_config_file(config_file) if config_file else {}
     flags = dict(
         map=map_name,
@@ -119,7 +131,7 @@ def run(
         nerf_profile=nerf_profile,
         device=device,
     )
-    config = EpisodeConfig().override(**values).override(**flags)
+    config = EpisodeConfig().override(**presets).override(**values).override(**flags)
     folder = run_dir or default_run_dir(
         Path("runs"), config.map, config.policy, config.target_policy, config.seed
     )

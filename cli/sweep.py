@@ -8,6 +8,7 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from activescout.episode.config import available_presets, load_preset
 from activescout.maps.store import available_maps
 from activescout.sweep import (
     MANIFEST,
@@ -36,6 +37,10 @@ def sweep(
     settings: list[str] = typer.Option(
         None, "--set", help="key=value of any run setting, for every run (repeatable)."
     ),
+    preset: str = typer.Option(
+        None, help=f"A shipped preset of run settings for every run: "
+        f"{', '.join(available_presets())}. --file settings and --set override it."
+    ),
     sweep_file: Path = typer.Option(
         None, "--file", help="TOML file: lists maps, policies, seeds, target_policies; "
         "a settings table; a vary table (field = list of values). Flags override it."
@@ -59,7 +64,11 @@ def sweep(
         "target_policies": parse_list(target_policy, "target-policy"),
     }
     spec_args.update({k: v for k, v in flags.items() if v is not None})
-    spec_args["settings"] = {**spec_args.get("settings", {}), **parse_sets(settings)}
+    spec_args["settings"] = {
+        **(load_preset(preset) if preset else {}),
+        **spec_args.get("settings", {}),
+        **parse_sets(settings),
+    }
     spec = SweepSpec(**{"maps": (), "policies": (), "seeds": (), **spec_args})
     runs = spec.runs(known_maps=available_maps())  # every check before anything is written
     console = Console(stderr=True)

@@ -289,3 +289,102 @@ def test_trajectories_never_enter_buildings_on_a_bundled_map(philly):
         np.testing.assert_allclose(traj.poses[19, :3], goal[:3], atol=1e-6)
         around += len(traj.path_m) > 2
     assert around >= 1  # some pairs need a detour
+
+
+# --- objectives as objects: random and the reference code's scores --------------------------
+
+
+class _CountingBelief:
+    """A known map of the wall city that counts the views it is asked to render."""
+
+    def __init__(self, city):
+        from activescout.belief.base import SceneBelief
+
+        self.city, self.rendered = city, 0
+        self.scene_information = SceneBelief.scene_information.__get__(self)
+
+    def is_free(self, points_m):
+        return self.city.is_free(points_m, clearance_m=5.0)
+
+    def visible_cells_turn(self, poses):
+        self.rendered += len(poses)
+        return (np.random.default_rng(len(poses)).random((len(poses), self.city.grid.n_cells))
+                > 0.5).astype(float)
+
+
+def _planner(objective, **changes):
+    from activescout.episode.scout import ScoutPlanner
+    from activescout.planning.objectives import OBJECTIVES
+
+    o = OBJECTIVES[objective]
+    settings = dict(objective=o, lambda_=10.0, choice_rule=o.choice_rule, detect_prob=0.95,
+                    false_alarm_prob=1e-3, n_waypoints=6, n_particles=2)
+    return ScoutPlanner(**{**settings, **changes})
+
+
+def test_random_objective_renders_nothing_and_draws_uniformly(wall_city):
+    belief = _CountingBelief(wall_city)
+    planner = _planner("random")
+    rng = np.random.default_rng(3)
+    weights = np.full((2, wall_city.grid.n_cells), 1.0 / wall_city.grid.n_cells)
+    chosen = [planner.plan(belief, weights, wall_city.scene, rng).chosen for _ in range(600)]
+    assert belief.rendered == 0
+    counts = np.bincount(chosen, minlength=6)
+    assert counts.min() > 60 and counts.max() < 140  # 100 expected each, 4+ sigma bounds
+    plan = _planner("mi").plan(belief, weights, wall_city.scene, rng)
+    assert belief.rendered == 12 and plan.scores.std() > 0
+
+
+def test_reference_information_is_flat_and_its_softmax_uniform():
+    """The reference code's MI, H(w) - H(p(z|theta)) / N: candidates differ by ~1e-4."""
+    from activescout.planning.objectives import (
+        reference_choice,
+        reference_detection_images,
+        reference_information,
+    )
+
+    rng = np.random.default_rng(0)
+    n = 4000
+    w = rng.random((3, n))
+    w /= w.sum(axis=1, keepdims=True)
+    vis = np.zeros((8, n))
+    for c in range(8):
+        vis[c, : 200 * (c + 1)] = 1.0  # candidates seeing 5 % .. 40 % of the cells
+    terms = reference_information(w, vis, np.random.default_rng(1))
+    images = reference_detection_images(vis, np.random.default_rng(1))
+    np.testing.assert_allclose(images.sum(axis=1), 1.0)
+    def entropy(p):
+        return -((p + 1e-6) * np.log(p + 1e-6)).sum(-1)
+    np.testing.assert_allclose(terms, entropy(w)[None] - entropy(images)[:, None] / n)
+    assert np.ptp(terms, axis=0).max() < 1e-2
+    picks = np.bincount([reference_choice(terms, rng) for _ in range(1600)], minlength=8)
+    assert picks.min() > 140 and picks.max() < 260  # uniform: 200 each
+    # the exact MI separates the same candidates by orders of magnitude more
+    exact = detection_information(w, vis, 0.95)
+    assert np.ptp(exact, axis=0).min() > 100 * np.ptp(terms, axis=0).max()
+
+
+def test_reference_map_prefers_the_candidate_that_sees_more():
+    from activescout.planning.objectives import reference_map
+
+    n = 2000
+    w = np.full((2, n), 1.0 / n)
+    vis = np.zeros((3, n))
+    vis[0, :100], vis[1, :500], vis[2, :1500] = 1.0, 1.0, 1.0
+    score = reference_map(w, vis, np.random.default_rng(0)).sum(axis=1)
+    assert np.argmax(score) == 2
+
+
+def test_reference_camera_sweep():
+    from activescout.planning.trajectory import reference_camera_sweep
+
+    poses = np.zeros((30, 5))
+    start, goal = np.array([0, 0, 50, 10.0, -20.0]), np.array([0, 0, 50, 100.0, -40.0])
+    out = reference_camera_sweep(poses, start, goal, 10, np.random.default_rng(0))
+    travel, turn = out[:20], out[20:]
+    assert travel[0, 3] == pytest.approx(10.0) and travel[-1, 3] == pytest.approx(100.0)
+    np.testing.assert_allclose(np.diff(np.unwrap(np.deg2rad(travel[:, 3]))).sum(),
+                               np.deg2rad(450.0))  # 90 deg to the goal yaw plus a turn
+    np.testing.assert_allclose(travel[[0, -1], 4], [-20.0, -40.0])
+    assert turn[0, 3] == pytest.approx(10.0) and turn[-1, 3] == pytest.approx(100.0)
+    assert np.all((turn[:, 4] >= -85) & (turn[:, 4] <= 0)) and turn[-1, 4] == -40.0

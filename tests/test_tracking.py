@@ -259,3 +259,21 @@ def test_top500_estimator_is_the_renormalised_mean_of_the_heaviest_cells(city):
     assert not np.allclose(bank.estimate("top500"), bank.estimate("mean"))
     with pytest.raises(ValueError, match="unknown estimator"):
         bank.estimate("median")
+
+
+def test_reference_negative_update_zeroes_a_shared_random_40_percent_of_visible_cells(city):
+    grid = city.grid
+    bank = GridBayesFilter(grid, 3, corner_ring_kernel(), negative_update="reference")
+    vis = region_mask(grid, -200, 0, -200, 200) & grid.free
+    z = np.array([150.0, 150.0])
+    bank.update(vis.astype(float), {2: z}, rng=np.random.default_rng(0))
+    w = bank.weights
+    zeroed = w[0] == 0
+    np.testing.assert_array_equal(zeroed, w[1] == 0)  # one draw shared by the filters
+    assert not zeroed[~vis & grid.free].any()
+    assert zeroed[vis].mean() == pytest.approx(1 - 0.95**10, abs=0.05)
+    # the detection's cell gets 1 - draw / 10 (>= 0.6) against 1 / N for the others
+    cell = grid.cell_of(z)
+    assert w[2, cell] / np.median(w[2, w[2] > 0]) > 0.5 * grid.free.sum()
+    with pytest.raises(ValueError, match="needs an rng"):
+        bank.update(vis.astype(float))

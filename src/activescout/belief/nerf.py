@@ -32,7 +32,7 @@ from activescout.errors import UserError
 from activescout.maps.grid import FilterGrid
 from activescout.maps.scene import SceneParams
 from activescout.nerf import NerfEnsemble, NonFiniteLossError
-from activescout.sim.sensing import sensing_ranges_m
+from activescout.sensing import sensing_ranges_m
 from activescout.sim.visibility import in_view, within_range
 
 #: Particles closer than this share one occlusion test (their yaw-turn FOV stays exact):

@@ -14,7 +14,9 @@ from pathlib import Path
 import numpy as np
 
 from activescout.errors import UserError
-from activescout.sim.sensing import DETECT_RULES
+from activescout.planning.choose import CHOICE_RULES
+from activescout.planning.trajectory import CAMERA_SWEEPS
+from activescout.sensing import DETECT_RULES
 from activescout.targets import TARGET_POLICIES
 from activescout.tracking import (
     DEFAULT_ESTIMATOR,
@@ -23,9 +25,15 @@ from activescout.tracking import (
     ESTIMATORS,
     KERNELS,
     MOTION_RULES,
+    NEGATIVE_UPDATES,
 )
 
-SCOUT_POLICIES = ("gt-mi", "gt-map", "nerf-mi", "nerf-map")
+#: Scout policies: ``BELIEF-OBJECTIVE``, the belief it plans with (gt: the known map,
+#: nerf: the online NeRF) and its objective (planning.objectives.OBJECTIVES).
+SCOUT_POLICIES = ("gt-mi", "gt-map", "gt-random", "nerf-mi", "nerf-map")
+#: Scores of the mi / map objectives: ``exact`` (ours) or ``reference`` (the reference
+#: code's, planning.objectives: reference-mi / reference-map).
+OBJECTIVE_SCORES = ("exact", "reference")
 #: When the seen buffer of the active targets is emptied (``seen_reset_every`` = 10):
 #: ``before``: before planning steps 10, 20, 30, ahead of the targets' choice there;
 #: ``reference``: after planning steps 0, 10, 20, 30 (``pipeline.py: step``), and the
@@ -47,6 +55,7 @@ class EpisodeConfig:
     planning_steps: int = 40
     control_steps: int = 30
     turn_steps: int = 10  # of each leg's control steps, those spent on the final yaw turn
+    camera_sweep: str = "turn"  # planning.trajectory.CAMERA_SWEEPS: turn or reference
     seen_reset_every: int = 10  # planning steps between resets of the active targets' buffer
     seen_reset: str = "before"  # when in the planning step (SEEN_RESETS)
     # sensing
@@ -64,6 +73,8 @@ class EpisodeConfig:
     motion_rule: str = DEFAULT_MOTION_RULE  # tracking.MOTION_RULES
     # the estimate whose error the progress bar and summary show; metrics.csv has both
     estimator: str = DEFAULT_ESTIMATOR  # tracking.ESTIMATORS
+    # tracking.NEGATIVE_UPDATES: bayes (exact) or reference (a shared Binomial draw)
+    negative_update: str = "bayes"
     # stationary targets: filters skip the motion step (the reference does the same)
     predict_stationary: bool = False
     # control steps between motion predictions of the filters: the ring kernel moves mass
@@ -73,7 +84,9 @@ class EpisodeConfig:
     candidates: int = 10
     particles: int = 10
     lambda_: float = 10.0
-    choice: str = ""  # "" = the policy's own rule: proportional for MI, argmax for MAP
+    objective_score: str = "exact"  # OBJECTIVE_SCORES
+    choice: str = ""  # "" = the objective's own rule: proportional for MI, argmax for MAP
+    choice_temperature: float = 1.0  # of the softmax choice rule
     # resolution of the depth renders that decide which cells a view sees; 0 = the
     # simulator's default (sim.world.VISIBILITY_PX, chosen by its agreement with ray casts)
     visibility_px: int = 0
@@ -107,12 +120,22 @@ class EpisodeConfig:
             ("estimator", ESTIMATORS),
             ("detect_rule", DETECT_RULES),
             ("seen_reset", SEEN_RESETS),
+            ("objective_score", OBJECTIVE_SCORES),
+            ("negative_update", NEGATIVE_UPDATES),
+            ("camera_sweep", CAMERA_SWEEPS),
         ):
             _require(
                 getattr(self, name) in valid,
                 f"unknown {_flag(name)} {getattr(self, name)!r}; choose one of "
                 f"{', '.join(valid)}",
             )
+        _require(
+            self.choice in ("", *CHOICE_RULES),
+            f"unknown --choice {self.choice!r}; choose one of {', '.join(CHOICE_RULES)} "
+            "(or leave it empty for the objective's own)",
+        )
+        _require(self.choice_temperature > 0,
+                 f"--choice-temperature must be positive, got {self.choice_temperature}")
         _require(
             self.detect_range_m > 0 and self.seen_range_m >= 0,
             "--detect-range-m must be positive and --seen-range-m >= 0 (0: the detection "
@@ -170,7 +193,11 @@ class EpisodeConfig:
 
     @property
     def objective(self) -> str:
-        return "map" if self.policy.endswith("-map") else "mi"
+        """The name of the policy's objective in planning.objectives.OBJECTIVES."""
+        name = self.policy.split("-", 1)[1]
+        if self.objective_score == "reference" and name in ("mi", "map"):
+            return f"reference-{name}"
+        return name
 
     @property
     def predicts(self) -> bool:
@@ -236,6 +263,23 @@ class EpisodeConfig:
     def override(self, **changes) -> EpisodeConfig:
         """A copy with the given fields changed (``None`` values are ignored)."""
         return replace(self, **{k: v for k, v in changes.items() if v is not None})
+
+
+#: Presets shipped with the package: ``NAME.toml`` files of config fields.
+PRESETS_DIR = Path(__file__).resolve().parents[1] / "data" / "presets"
+
+
+def available_presets() -> list[str]:
+    return sorted(p.stem for p in PRESETS_DIR.glob("*.toml"))
+
+
+def load_preset(name: str) -> dict:
+    """A shipped preset's checked field values, or a UserError naming the presets."""
+    if name not in available_presets():
+        raise UserError(
+            f"unknown preset {name!r}; choose one of {', '.join(available_presets())}"
+        )
+    return load_config_file(PRESETS_DIR / f"{name}.toml")
 
 
 def load_config_file(path: Path) -> dict:

@@ -27,7 +27,8 @@ from activescout.episode.recorder import EpisodeRecorder
 from activescout.episode.scout import Plan, ScoutPlanner
 from activescout.episode.survey import free_position_near, survey_poses
 from activescout.maps import CityMap
-from activescout.planning.trajectory import plan_trajectory
+from activescout.planning.objectives import OBJECTIVES
+from activescout.planning.trajectory import plan_trajectory, reference_camera_sweep
 from activescout.recording.metrics import tracking_errors_m
 from activescout.sim import World
 from activescout.targets import SeenBuffer, TargetPolicy, make_target_policy
@@ -79,14 +80,16 @@ class Episode:
             make_kernel(config.kernel),
             detect_prob=config.detect_prob,
             motion_rule=config.motion_rule,
+            negative_update=config.negative_update,
         )
         self.targets = target_policy_for(config)
         self.seen = SeenBuffer(city.grid.n_cells)
+        objective = OBJECTIVES[config.objective]
         self.planner = ScoutPlanner(
-            objective=config.objective,
+            objective=objective,
             lambda_=config.lambda_,
-            choice_rule=config.choice
-            or ("argmax" if config.objective == "map" else "proportional"),
+            choice_rule=config.choice or objective.choice_rule,
+            temperature=config.choice_temperature,
             detect_prob=config.detect_prob,
             false_alarm_prob=config.false_alarm_prob,
             n_waypoints=config.candidates,
@@ -148,6 +151,7 @@ class Episode:
                 visible,
                 {d.target_index: d.position_m[:2] for d in detections},
                 predict=cfg.predicts and state.step % cfg.predict_every == 0,
+                rng=self.rng if cfg.negative_update == "reference" else None,
             )
             self.seen.mark(visible)
             by_estimator = {
@@ -198,6 +202,11 @@ class Episode:
                 turn_steps=self.config.turn_steps,
                 rng=self.rng,
             )
+            if self.config.camera_sweep == "reference":
+                trajectory.poses = reference_camera_sweep(
+                    trajectory.poses, self.state.pose, plan.goal, self.config.turn_steps,
+                    self.rng,
+                )
             poses = self._clear_of_buildings(trajectory.poses)
         with timer("snapshot"):
             snapshot = self.belief.snapshot(self.state.pose)

@@ -1,8 +1,9 @@
 """The scout's planner: candidate views scored by an objective over a belief, one chosen.
 
 A scout policy is three swappable parts: the belief it plans with (known map or NeRF),
-the objective (mutual information or the greedy MAP baseline) and the choice rule
-(multinomial sampling or argmax). The names on the command line pick all three.
+the objective (:data:`~activescout.planning.objectives.OBJECTIVES`: mutual information,
+the greedy MAP baseline, a random draw, the reference code's scores) and the choice rule
+(multinomial sampling, softmax, argmax). The names on the command line pick all three.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import numpy as np
 from activescout.belief.base import SCENE_TERMS, SceneBelief
 from activescout.planning.candidates import sample_candidates
 from activescout.planning.choose import choose
-from activescout.planning.objectives import detection_information, expected_detections
+from activescout.planning.objectives import Objective, reference_choice
 
 
 @dataclass
@@ -37,13 +38,14 @@ class Plan:
 
 @dataclass(frozen=True)
 class ScoutPlanner:
-    objective: str  # "mi" or "map"
+    objective: Objective
     lambda_: float
-    choice_rule: str  # "proportional", "softmax" or "argmax"
+    choice_rule: str  # planning.choose.CHOICE_RULES
     detect_prob: float
     false_alarm_prob: float
     n_waypoints: int
     n_particles: int
+    temperature: float = 1.0  # of the softmax rule
 
     def plan(
         self,
@@ -66,26 +68,30 @@ class ScoutPlanner:
         )
         flat = particles.reshape(-1, 5)
         t0 = time.perf_counter()
-        visibility = belief.visible_cells_turn(flat)
-        t1 = time.perf_counter()
-        detection = self._detection_terms(weights, visibility)
+        if self.objective.needs_visibility:
+            visibility = belief.visible_cells_turn(flat)
+            t1 = time.perf_counter()
+            detection = self.objective.detection_terms(
+                weights, visibility, self.detect_prob, self.false_alarm_prob, rng
+            )
+        else:  # a uniform draw: no view is rendered
+            t1 = time.perf_counter()
+            detection = np.zeros((len(flat), len(weights)))
         detection = detection.reshape(self.n_waypoints, self.n_particles, -1).mean(axis=1)
         t2 = time.perf_counter()
         scene_terms = self._scene_terms(belief, flat)
         t3 = time.perf_counter()
         scores = self._scores(detection, scene_terms)
-        chosen = choose(scores, rng, rule=self.choice_rule)
+        if self.choice_rule == "reference-softmax":
+            chosen = reference_choice(detection, rng)
+        else:
+            chosen = choose(scores, rng, rule=self.choice_rule, temperature=self.temperature)
         seconds = {"visibility": t1 - t0, "scene_scoring": t3 - t2}
         return Plan(particles, particles[:, 0], detection, scene_terms, scores, int(chosen),
                     seconds)
 
-    def _detection_terms(self, weights: np.ndarray, visibility: np.ndarray) -> np.ndarray:
-        if self.objective == "map":
-            return expected_detections(weights, visibility, self.detect_prob)
-        return detection_information(weights, visibility, self.detect_prob, self.false_alarm_prob)
-
     def _scene_terms(self, belief: SceneBelief, flat_poses: np.ndarray) -> dict[str, np.ndarray]:
-        if self.objective == "map":  # the greedy baseline looks at targets only
+        if not self.objective.scene_terms:  # the greedy baseline looks at targets only
             return {term: np.zeros(self.n_waypoints) for term in SCENE_TERMS}
         per_pose = belief.scene_information(flat_poses)
         return {

@@ -4,6 +4,7 @@ from activescout.planning.candidates import FreeSpace, sample_candidates
 from activescout.planning.choose import choice_probabilities, choose
 from activescout.planning.objectives import (
     OBJECTIVES,
+    Objective,
     binary_entropy,
     detection_information,
     expected_detections,
@@ -13,6 +14,7 @@ from activescout.planning.trajectory import Trajectory, free_path, plan_trajecto
 __all__ = [
     "OBJECTIVES",
     "FreeSpace",
+    "Objective",
     "Trajectory",
     "binary_entropy",
     "choice_probabilities",

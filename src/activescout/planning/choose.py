@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
+#: Rules over the summed scores; ``reference-softmax`` (the reference code's two-stage
+#: softmax over per-filter terms, :func:`~activescout.planning.objectives.reference_choice`)
+#: is applied by the planner, which has those terms.
 RULES = ("proportional", "softmax", "argmax")
+CHOICE_RULES = (*RULES, "reference-softmax")
 
 
 def choice_probabilities(scores: np.ndarray, rule: str = "proportional",

@@ -1,13 +1,30 @@
-"""Planning objectives over the target filters: detection information and MAP.
+"""Planning objectives over the target filters: detection information, MAP, random.
 
 Shapes: ``weights`` (F, N) posterior of F filters over N grid cells (rows sum to 1);
 ``visibility`` (C, N) the probability in [0, 1] that a target in each cell would be in
 view of candidate C (for the planner: the union over the final yaw turn, averaged
-over the candidate's pose particles). Both objectives are two matrix products, so
-100 candidates x 5 filters x 8000 cells cost a few milliseconds.
+over the candidate's pose particles). Both exact objectives are two matrix products,
+so 100 candidates x 5 filters x 8000 cells cost a few milliseconds.
+
+An :class:`Objective` is what a scout policy's second half names (``gt-mi``: the
+``mi`` objective over the known map); :data:`OBJECTIVES` is the registry:
+
+* ``mi``: the exact mutual information of the detect / no-detect outcome, plus the
+  belief's scene information; drawn in proportion to the score (the paper).
+* ``map``: the expected number of detections, argmax (the paper's greedy baseline).
+* ``random``: no score, a uniform draw among the candidates: the floor every
+  information claim must beat, and what the reference code's GTmap+MI amounts to.
+* ``reference-mi`` / ``reference-map``: the reference code's scores
+  (``scripts/agents.py: hallucinate``), for the ``reference`` preset. Its MI is
+  ``H(w) - H(p(z|theta)) / N``, the filter's entropy minus the entropy of one noisy
+  detection image divided by the number of cells, so candidates differ by ~1e-4 and its
+  two-stage softmax (:func:`reference_choice`) is uniform to 5 digits; its MAP is the
+  argmax of ``sum_n log(w_n p(z|theta)_n + 1e-6) / N``, a coverage-like score.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -72,10 +89,112 @@ def expected_detections(weights: np.ndarray, visibility: np.ndarray,
     return detect_prob * (weights @ visibility.T).T
 
 
-#: Objectives by policy: ``OBJECTIVES[name](weights, visibility, detect_prob) -> (C, F)``.
-OBJECTIVES = {
-    "mi": detection_information,
-    "map": expected_detections,
+def reference_detection_images(visibility: np.ndarray, rng: np.random.Generator,
+                                trials: int = 10, false_prob: float = 0.05) -> np.ndarray:
+    """(C, N) the reference code's ``p(z|theta)`` of each candidate: a Binomial(``trials``,
+    ``false_prob``) / ``trials`` draw per cell, flipped to ``1 - draw`` on visible cells,
+    normalised over the cells; all zero for a candidate that sees nothing."""
+    visibility = np.atleast_2d(np.asarray(visibility, dtype=np.float64))
+    z = rng.binomial(trials, false_prob, size=visibility.shape) / trials
+    z = np.where(visibility > 0.5, 1.0 - z, z)
+    sees = (visibility > 0.5).any(axis=1, keepdims=True)
+    total = z.sum(axis=1, keepdims=True)
+    return np.where(sees & (total > 0), z / np.where(total > 0, total, 1.0), 0.0)
+
+
+def _reference_entropy(p: np.ndarray) -> np.ndarray:
+    """The reference code's entropy along the last axis, ``-sum (p + 1e-6) ln(p + 1e-6)``."""
+    q = np.asarray(p, dtype=np.float64) + 1e-6
+    return -(q * np.log(q)).sum(axis=-1)
+
+
+def reference_information(weights: np.ndarray, visibility: np.ndarray,
+                          rng: np.random.Generator) -> np.ndarray:
+    """(C, F) the reference code's "mutual information" ``H(w_f) - H(p_c(z|theta)) / N``."""
+    weights, visibility = _check(weights, visibility)
+    images = reference_detection_images(visibility, rng)
+    n_cells = weights.shape[1]
+    return _reference_entropy(weights)[None, :] - _reference_entropy(images)[:, None] / n_cells
+
+
+def reference_map(weights: np.ndarray, visibility: np.ndarray,
+                  rng: np.random.Generator) -> np.ndarray:
+    """(C, F) the reference code's MAP score ``sum_n log(w_fn p_c(z|theta)_n + 1e-6) / N``."""
+    weights, visibility = _check(weights, visibility)
+    images = reference_detection_images(visibility, rng)
+    out = np.empty((len(images), len(weights)))
+    for f, w in enumerate(weights):  # (C, N) at a time: a few filters
+        out[:, f] = np.log(images * w[None] + 1e-6).sum(axis=1) / weights.shape[1]
+    return out
+
+
+def reference_choice(terms: np.ndarray, rng: np.random.Generator) -> int:
+    """The reference code's two-stage softmax over (C, F) per-filter scores: for each
+    filter a candidate drawn with p ∝ exp(score), then one of those drawn with p ∝
+    exp(its score)."""
+    terms = np.atleast_2d(np.asarray(terms, dtype=np.float64))
+    per_filter = np.exp(terms - terms.max(axis=0, keepdims=True))
+    per_filter /= per_filter.sum(axis=0, keepdims=True)
+    picks = np.array([rng.choice(len(terms), p=per_filter[:, f]) for f in range(terms.shape[1])])
+    picked = terms[picks, np.arange(terms.shape[1])]
+    across = np.exp(picked - picked.max())
+    return int(picks[rng.choice(len(picks), p=across / across.sum())])
+
+
+@dataclass(frozen=True)
+class Objective:
+    """How candidates are scored: per-filter detection terms (C, F), whether the
+    belief's scene information is added, and the choice rule used by default."""
+
+    name: str
+    choice_rule: str
+    scene_terms: bool
+    needs_visibility: bool = True
+
+    def detection_terms(self, weights: np.ndarray, visibility: np.ndarray,
+                        detect_prob: float, false_alarm_prob: float,
+                        rng: np.random.Generator) -> np.ndarray:
+        raise NotImplementedError
+
+
+class MutualInformation(Objective):
+    def detection_terms(self, weights, visibility, detect_prob, false_alarm_prob, rng):
+        return detection_information(weights, visibility, detect_prob, false_alarm_prob)
+
+
+class ExpectedDetections(Objective):
+    def detection_terms(self, weights, visibility, detect_prob, false_alarm_prob, rng):
+        return expected_detections(weights, visibility, detect_prob)
+
+
+class NoScore(Objective):
+    """All candidates score 0; the default ``argmax`` breaks the tie uniformly. The
+    planner renders no view for it (``needs_visibility`` is False)."""
+
+    def detection_terms(self, weights, visibility, detect_prob, false_alarm_prob, rng):
+        return np.zeros((len(np.atleast_2d(visibility)), len(np.atleast_2d(weights))))
+
+
+class ReferenceInformation(Objective):
+    def detection_terms(self, weights, visibility, detect_prob, false_alarm_prob, rng):
+        return reference_information(weights, visibility, rng)
+
+
+class ReferenceMap(Objective):
+    def detection_terms(self, weights, visibility, detect_prob, false_alarm_prob, rng):
+        return reference_map(weights, visibility, rng)
+
+
+#: Objectives by name (the part of a scout policy after the belief: ``gt-mi`` -> ``mi``).
+OBJECTIVES: dict[str, Objective] = {
+    o.name: o
+    for o in (
+        MutualInformation("mi", "proportional", scene_terms=True),
+        ExpectedDetections("map", "argmax", scene_terms=False),
+        NoScore("random", "argmax", scene_terms=False, needs_visibility=False),
+        ReferenceInformation("reference-mi", "reference-softmax", scene_terms=True),
+        ReferenceMap("reference-map", "argmax", scene_terms=False),
+    )
 }
 
 

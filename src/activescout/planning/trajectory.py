@@ -384,6 +384,32 @@ def _yaw_turn(goal_pose: np.ndarray, turn_steps: int, wobble_deg: float,
     return np.column_stack([np.repeat(goal_pose[None, :3], turn_steps, 0), yaw, pitch])
 
 
+#: Camera rules of a leg: ``turn`` (ours: the yaw goes the short way to the goal yaw, then
+#: a full turn with the pitch wobbling) or ``reference`` (:func:`reference_camera_sweep`).
+CAMERA_SWEEPS = ("turn", "reference")
+
+
+def reference_camera_sweep(poses: np.ndarray, start_pose: np.ndarray, goal_pose: np.ndarray,
+                           turn_steps: int, rng: np.random.Generator,
+                           pitch_range_deg: tuple[float, float] = (-85.0, 0.0)) -> np.ndarray:
+    """A leg's poses (n, 5) with the reference code's camera (``agents.py: step``): over
+    the travel the yaw sweeps ``linspace(start yaw, goal yaw + 360)`` and the pitch goes
+    linearly from the start's to the goal's; the last ``turn_steps`` views sweep the yaw
+    from the start yaw to the goal yaw + 360 again, with the pitch uniform in
+    ``pitch_range_deg`` but for the last view, at the goal pitch. Positions are kept."""
+    out = np.array(poses, dtype=np.float64, copy=True)
+    n_travel = len(out) - turn_steps
+    start_yaw, goal_yaw = float(start_pose[3]), float(goal_pose[3]) + 360.0
+    out[:n_travel, 3] = _wrap_deg(np.linspace(start_yaw, goal_yaw, n_travel))
+    out[:n_travel, 4] = np.linspace(start_pose[4], goal_pose[4], n_travel)
+    if turn_steps:
+        out[n_travel:, 3] = _wrap_deg(np.linspace(start_yaw, goal_yaw, turn_steps))
+        pitch = rng.uniform(*pitch_range_deg, size=turn_steps)
+        pitch[-1] = goal_pose[4]
+        out[n_travel:, 4] = pitch
+    return out
+
+
 def _snap_to_free(xyz: np.ndarray, path: np.ndarray, free_space: FreeSpace,
                   warnings: list[str]) -> np.ndarray:
     """Points of the linear path lie on segments checked free at 1 m spacing; one that

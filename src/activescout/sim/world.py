@@ -23,13 +23,13 @@ from activescout.camera import (
 )
 from activescout.errors import UserError
 from activescout.maps.city import CityMap
-from activescout.sim.headless import pyrender, shared_renderer
-from activescout.sim.sensing import (
+from activescout.sensing import (
     DEFAULT_DETECT_RULE,
     DEFAULT_RANGE_M,
     DETECT_RULES,
     sensing_ranges_m,
 )
+from activescout.sim.headless import pyrender, shared_renderer
 from activescout.sim.shading import Sun, split_ground, sun_shaded, target_box
 from activescout.sim.visibility import (
     DEFAULT_TOLERANCE_M,
@@ -173,7 +173,7 @@ class World:
         min_pixels: int = MIN_TARGET_PIXELS,
         intrinsics: Intrinsics | None = None,
     ) -> list[Detection]:
-        """Targets seen from ``pose`` by :attr:`detect_rule` (see :mod:`activescout.sim.sensing`)
+        """Targets seen from ``pose`` by :attr:`detect_rule` (see :mod:`activescout.sensing`)
         within :attr:`detection_range_m`, then a Bernoulli(``detect_prob``) draw. One
         uniform is drawn per target every call, so the stream does not depend on what
         is in view. ``min_pixels``: of the ``pixels`` rule; ``intrinsics``: of the

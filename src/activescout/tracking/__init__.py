@@ -5,6 +5,7 @@ from activescout.tracking.filter import (
     DEFAULT_MOTION_RULE,
     ESTIMATORS,
     MOTION_RULES,
+    NEGATIVE_UPDATES,
     GridBayesFilter,
 )
 from activescout.tracking.kernels import (
@@ -21,6 +22,7 @@ __all__ = [
     "DEFAULT_MOTION_RULE",
     "ESTIMATORS",
     "MOTION_RULES",
+    "NEGATIVE_UPDATES",
     "DEFAULT_KERNEL",
     "KERNELS",
     "GridBayesFilter",

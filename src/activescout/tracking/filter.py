@@ -21,6 +21,13 @@ Motion rules (:data:`MOTION_RULES`, one predict step = one application of the ke
 * ``unmasked``: convolve, renormalise, no building mask (the paper's reference code):
   mass walks into buildings and stays there until an update or a step moves it out.
 
+Negative updates (:data:`NEGATIVE_UPDATES`): ``bayes`` (default) multiplies every
+visible cell by the exact no-detection likelihood ``1 - p_d v`` and a detection by its
+Gaussian likelihood; ``reference`` copies the reference code (``pf.py: update_weights``):
+one Binomial(10, 0.05) draw per cell, shared by all filters, zeroes the visible cells
+where it is > 0 (about 40 % of them), and a detection sets the weight of its cell to
+``1 - draw / 10`` without touching the rest.
+
 Estimators (:data:`ESTIMATORS`): ``mean``, the posterior mean over all cells (the
 paper's text), and ``top500``, the weighted mean of the 500 highest-weight cells,
 renormalised (the paper's reference code).
@@ -37,6 +44,9 @@ from activescout.tracking.kernels import validate_kernel
 #: Rows whose mass falls below this after an update are treated as all-zero.
 _MIN_ROW_MASS = 1e-300
 
+NEGATIVE_UPDATES = ("bayes", "reference")
+#: The reference's noisy observation: Binomial(trials, p) / trials per cell.
+_REFERENCE_TRIALS, _REFERENCE_P = 10, 0.05
 MOTION_RULES = ("mass-keeping", "masked", "unmasked")
 DEFAULT_MOTION_RULE = "mass-keeping"
 #: Cells of the ``top500`` estimator.
@@ -57,11 +67,16 @@ class GridBayesFilter:
             around a detection's position; default half the smaller cell side, so a
             detection lands on its own cell and, in part, the nearest neighbours.
         motion_rule: how :meth:`predict` treats buildings, one of :data:`MOTION_RULES`.
+        negative_update: how :meth:`update` treats what was seen, :data:`NEGATIVE_UPDATES`.
     """
 
     def __init__(self, grid: FilterGrid, n_filters: int, kernel: np.ndarray,
                  detect_prob: float = 0.95, detection_sigma_m: float | None = None,
-                 motion_rule: str = DEFAULT_MOTION_RULE) -> None:
+                 motion_rule: str = DEFAULT_MOTION_RULE,
+                 negative_update: str = "bayes") -> None:
+        if negative_update not in NEGATIVE_UPDATES:
+            raise ValueError(f"unknown negative update {negative_update!r}; choose one of "
+                             f"{', '.join(NEGATIVE_UPDATES)}")
         if motion_rule not in MOTION_RULES:
             raise ValueError(
                 f"unknown motion rule {motion_rule!r}; choose one of {', '.join(MOTION_RULES)}"
@@ -81,6 +96,7 @@ class GridBayesFilter:
         if self.detection_sigma_m <= 0:
             raise ValueError(f"detection_sigma_m must be positive, got {detection_sigma_m}")
         self.motion_rule = motion_rule
+        self.negative_update = negative_update
         self._free = grid.free.astype(np.float64)  # (N,)
         self._uniform = self._free / self._free.sum()
         self._weights = np.tile(self._uniform, (n_filters, 1))
@@ -139,7 +155,8 @@ class GridBayesFilter:
         self._normalise(no_mass=np.broadcast_to(self._uniform, self._weights.shape))
 
     def update(self, visibility: np.ndarray,
-               detections: dict[int, np.ndarray] | None = None) -> None:
+               detections: dict[int, np.ndarray] | None = None,
+               rng: np.random.Generator | None = None) -> None:
         """Measurement update of every filter.
 
         Args:
@@ -149,6 +166,7 @@ class GridBayesFilter:
                 (only x, y are used). Rows without a detection get the no-detection
                 likelihood ``1 - p_d v``; a row with a detection at z gets
                 ``p_d N(cell centre; z, sigma^2)``. Cells not seen have likelihood 1.
+            rng: draws the ``reference`` negative update's noise (needed by it only).
         """
         visibility = np.asarray(visibility, dtype=np.float64)
         if visibility.shape != (self.grid.n_cells,):
@@ -161,6 +179,11 @@ class GridBayesFilter:
         rows = np.fromiter(detections, dtype=int, count=len(detections))
         if np.any((rows < 0) | (rows >= self.n_filters)):
             raise ValueError(f"detection rows {rows.tolist()} outside 0..{self.n_filters - 1}")
+        if self.negative_update == "reference":
+            if rng is None:
+                raise ValueError("the reference negative update needs an rng")
+            self._reference_update(visibility, detections, rows, rng)
+            return
         miss = 1.0 - self.detect_prob * visibility  # (N,)
         hit = np.ones(self.n_filters, dtype=bool)
         hit[rows] = False
@@ -173,6 +196,16 @@ class GridBayesFilter:
             # A detection where the prior had no mass (e.g. a target the filter wrongly
             # ruled out) restarts that filter at the detection.
             fallback[rows] = like / like.sum(axis=1, keepdims=True)
+        self._normalise(no_mass=fallback)
+
+    def _reference_update(self, visibility, detections, rows, rng) -> None:
+        draw = rng.binomial(_REFERENCE_TRIALS, _REFERENCE_P, size=self.grid.n_cells)
+        self._weights[:, (visibility > 0.5) & (draw > 0)] = 0.0
+        if len(rows):
+            xy = np.array([np.asarray(detections[r], float)[:2] for r in rows])
+            cells = self.grid.cell_of(xy)
+            self._weights[rows, cells] = 1.0 - draw[cells] / _REFERENCE_TRIALS
+        fallback = np.tile(self._uniform, (self.n_filters, 1))
         self._normalise(no_mass=fallback)
 
     # --- helpers ------------------------------------------------------------------------

@@ -19,7 +19,7 @@ class MultiTargetTracker:
     """Filters keyed by target id, always with one spare (the last row).
 
     Args:
-        grid, kernel, detect_prob, detection_sigma_m, motion_rule: as for
+        grid, kernel, detect_prob, detection_sigma_m, motion_rule, negative_update: as for
             :class:`~activescout.tracking.filter.GridBayesFilter`.
     """
 
@@ -30,9 +30,10 @@ class MultiTargetTracker:
         detect_prob: float = 0.95,
         detection_sigma_m: float | None = None,
         motion_rule: str = DEFAULT_MOTION_RULE,
+        negative_update: str = "bayes",
     ) -> None:
         self.bank = GridBayesFilter(grid, 1, kernel, detect_prob, detection_sigma_m,
-                                    motion_rule)
+                                    motion_rule, negative_update)
         self._row_of: dict[int, int] = {}
         self._row_ids: list[int | None] = [None]
 
@@ -55,6 +56,7 @@ class MultiTargetTracker:
         visibility: np.ndarray,
         detections: dict[int, np.ndarray] | None = None,
         predict: bool = True,
+        rng: np.random.Generator | None = None,
     ) -> None:
         """One control step: predict every filter (unless ``predict`` is False), then
         update with this step's view.
@@ -62,6 +64,7 @@ class MultiTargetTracker:
         Args:
             visibility: (N,) in [0, 1] or bool, cells in view and not occluded.
             detections: target id -> detected position (2,) or (3,) metres.
+            rng: for a ``reference`` negative update.
         """
         detections = detections or {}
         if predict:
@@ -70,7 +73,7 @@ class MultiTargetTracker:
             if target_id not in self._row_of:
                 self._assign_spare(int(target_id))
         rows = {self._row_of[int(t)]: np.asarray(z, float) for t, z in detections.items()}
-        self.bank.update(visibility, rows)
+        self.bank.update(visibility, rows, rng)
 
     def estimates(self, target_ids, estimator: str = DEFAULT_ESTIMATOR) -> np.ndarray:
         """(m, 2) estimated positions (metres) of the given target ids: the ``estimator``

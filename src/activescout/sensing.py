@@ -1,5 +1,8 @@
 """How far and by what rule the scout's camera detects targets and sees cells.
 
+(A module of its own, outside :mod:`activescout.sim`, so that the config can check
+these names without loading the renderer.)
+
 Detection rules of ``World.detect`` (:data:`DETECT_RULES`):
 
 * ``point`` (default, the paper's reference code): the target is a screen-space point.
@@ -22,7 +25,6 @@ the detection range (:func:`sensing_ranges_m`).
 from __future__ import annotations
 
 from activescout.camera import Intrinsics
-from activescout.sim.visibility import detection_range_m
 
 DETECT_RULES = ("point", "pixels")
 DEFAULT_DETECT_RULE = "point"
@@ -51,5 +53,7 @@ def sensing_ranges_m(
         raise ValueError("detect_range_m must be positive and seen_range_m non-negative")
     detect_m = float(detect_range_m)
     if detect_rule == "pixels":
+        from activescout.sim.visibility import detection_range_m  # the renderer's package
+
         detect_m = min(detect_m, detection_range_m(intrinsics, target_size_m))
     return detect_m, float(seen_range_m) if seen_range_m else detect_m
