@@ -80,3 +80,11 @@ def test_unknown_names_list_the_valid_ones(field, value):
     with pytest.raises(UserError, match=f"unknown --{field.replace('_', '-')} '{value}'; "
                                         "choose one of"):
         EpisodeConfig().override(**{field: value})
+
+
+def test_scored_views_delay():
+    c = EpisodeConfig()
+    assert c.scored_views_delay == 0
+    assert c.override(score_predicted=True).scored_views_delay == 25  # mid final turn
+    assert c.override(score_predicted=True, leg_views=4).scored_views_delay == 15
+    assert c.override(score_predicted=True, target_policy="stationary").scored_views_delay == 0

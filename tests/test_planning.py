@@ -388,3 +388,21 @@ def test_reference_camera_sweep():
     np.testing.assert_allclose(travel[[0, -1], 4], [-20.0, -40.0])
     assert turn[0, 3] == pytest.approx(10.0) and turn[-1, 3] == pytest.approx(100.0)
     assert np.all((turn[:, 4] >= -85) & (turn[:, 4] <= 0)) and turn[-1, 4] == -40.0
+
+
+def test_leg_views_add_what_the_scout_sees_on_its_way(wall_city):
+    from activescout.episode.scout import leg_visibility
+
+    belief = _CountingBelief(wall_city)
+    start = np.array([-150.0, 0.0, 100.0, 0.0, -30.0])
+    waypoints = np.array([[150.0, 0.0, 100.0, 0.0, -30.0], [-140.0, 10.0, 100.0, 0.0, -30.0]])
+    seen = leg_visibility(belief, start, waypoints, 5, wall_city.grid.n_cells)
+    assert seen.shape == (2, wall_city.grid.n_cells) and np.all((seen >= 0) & (seen <= 1))
+    # the first line crosses the 200 m tower at x = 0: that point is not rendered
+    assert belief.rendered == 9
+    weights = np.full((2, wall_city.grid.n_cells), 1.0 / wall_city.grid.n_cells)
+    turn = _planner("map").plan(belief, weights, wall_city.scene, np.random.default_rng(0))
+    leg = _planner("map", leg_views=3).plan(belief, weights, wall_city.scene,
+                                            np.random.default_rng(0), start_pose=start)
+    assert np.all(leg.detection_terms >= turn.detection_terms - 1e-12)
+    assert np.any(leg.detection_terms > turn.detection_terms)

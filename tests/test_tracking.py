@@ -277,3 +277,14 @@ def test_reference_negative_update_zeroes_a_shared_random_40_percent_of_visible_
     assert w[2, cell] / np.median(w[2, w[2] > 0]) > 0.5 * grid.free.sum()
     with pytest.raises(ValueError, match="needs an rng"):
         bank.update(vis.astype(float))
+
+
+def test_predicted_weights_leave_the_filters_as_they_are(city):
+    bank = GridBayesFilter(city.grid, 2, corner_ring_kernel())
+    bank.update(np.zeros(city.grid.n_cells), {0: np.array([150.0, 150.0])})
+    before = bank.weights.copy()
+    ahead = bank.predicted(7)
+    np.testing.assert_array_equal(bank.weights, before)
+    for _ in range(7):
+        bank.predict()
+    np.testing.assert_allclose(ahead, bank.weights, atol=1e-15)

@@ -87,6 +87,10 @@ class EpisodeConfig:
     objective_score: str = "exact"  # OBJECTIVE_SCORES
     choice: str = ""  # "" = the objective's own rule: proportional for MI, argmax for MAP
     choice_temperature: float = 1.0  # of the softmax choice rule
+    # a scout that earns its information (options, the paper's rule by default):
+    leg_views: int = 0  # views scored on the way to a candidate too (0: its final turn only)
+    # score against the filters predicted forward to the time of the scored views
+    score_predicted: bool = False
     # resolution of the depth renders that decide which cells a view sees; 0 = the
     # simulator's default (sim.world.VISIBILITY_PX, chosen by its agreement with ray casts)
     visibility_px: int = 0
@@ -170,6 +174,7 @@ class EpisodeConfig:
             0 <= self.turn_steps < self.control_steps,
             f"turn_steps must be in [0, control_steps), got {self.turn_steps}",
         )
+        _require(self.leg_views >= 0, f"--leg-views must be >= 0, got {self.leg_views}")
         _require(self.visibility_px >= 0, f"--visibility-px must be >= 0, got {self.visibility_px}")
         _require(self.nerf_steps >= 0, f"--nerf-steps must be >= 0, got {self.nerf_steps}")
         _require(
@@ -211,6 +216,17 @@ class EpisodeConfig:
         if self.seen_reset == "reference":
             return k >= 1 and (k - 1) % every == 0
         return k > 0 and k % every == 0
+
+    @property
+    def scored_views_delay(self) -> int:
+        """Motion steps from a planning step to the mean time of the views its candidates
+        are scored on (the final turn; the whole leg with ``leg_views``), or 0 when the
+        candidates are scored against the filters as they are."""
+        if not (self.score_predicted and self.predicts):
+            return 0
+        steps = self.control_steps / 2 if self.leg_views else (
+            self.control_steps - self.turn_steps / 2)
+        return int(round(steps / self.predict_every))
 
     @property
     def total_steps(self) -> int:

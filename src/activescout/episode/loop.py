@@ -94,6 +94,7 @@ class Episode:
             false_alarm_prob=config.false_alarm_prob,
             n_waypoints=config.candidates,
             n_particles=config.particles,
+            leg_views=config.leg_views,
         )
         self.recorder = recorder
         self.progress = progress
@@ -190,8 +191,11 @@ class Episode:
         with timer("belief_update"):
             belief_metrics = self.belief.update()
         with timer("planning"):
+            delay = self.config.scored_views_delay
+            weights = (self.tracker.predicted_weights(delay) if delay
+                       else self.tracker.filter_weights())
             plan: Plan = self.planner.plan(
-                self.belief, self.tracker.filter_weights(), self.city.scene, self.rng
+                self.belief, weights, self.city.scene, self.rng, start_pose=self.state.pose
             )
         with timer("trajectory"):
             trajectory = plan_trajectory(

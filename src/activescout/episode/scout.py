@@ -46,6 +46,8 @@ class ScoutPlanner:
     n_waypoints: int
     n_particles: int
     temperature: float = 1.0  # of the softmax rule
+    # views scored along the leg besides the final turn (0: the turn only, the paper)
+    leg_views: int = 0
 
     def plan(
         self,
@@ -53,11 +55,15 @@ class ScoutPlanner:
         weights: np.ndarray,
         scene,
         rng: np.random.Generator,
+        start_pose: np.ndarray | None = None,
     ) -> Plan:
         """Score ``n_waypoints`` candidate distributions of ``n_particles`` poses each.
 
-        ``weights`` (F, N) are the filters after this step's update; the score of a
-        candidate is the expectation of the objective over its particles."""
+        ``weights`` (F, N) are the filters the views are scored against (after this
+        step's update, or predicted to the time of the views); the score of a candidate
+        is the expectation of the objective over its particles. With ``leg_views`` and
+        ``start_pose``, a candidate's visibility also counts what the scout sees on its
+        way there (:func:`leg_visibility`)."""
         particles = sample_candidates(
             rng,
             belief,
@@ -70,6 +76,11 @@ class ScoutPlanner:
         t0 = time.perf_counter()
         if self.objective.needs_visibility:
             visibility = belief.visible_cells_turn(flat)
+            if self.leg_views and start_pose is not None:
+                on_way = leg_visibility(belief, start_pose, particles[:, 0], self.leg_views,
+                                        weights.shape[1])
+                visibility = 1.0 - (1.0 - visibility) * np.repeat(
+                    1.0 - on_way, self.n_particles, axis=0)
             t1 = time.perf_counter()
             detection = self.objective.detection_terms(
                 weights, visibility, self.detect_prob, self.false_alarm_prob, rng
@@ -102,3 +113,21 @@ class ScoutPlanner:
     def _scores(self, detection: np.ndarray, scene_terms: dict[str, np.ndarray]) -> np.ndarray:
         scene = sum(scene_terms.values())
         return scene + self.lambda_ * detection.sum(axis=1)
+
+
+def leg_visibility(belief: SceneBelief, start_pose: np.ndarray, waypoints: np.ndarray,
+                   n_views: int, n_cells: int) -> np.ndarray:
+    """(W, N) the visibility of every cell from ``n_views`` points evenly along the
+    straight line from ``start_pose`` to each waypoint (W, 5), the union (noisy-or) of a
+    full yaw turn at each: the leg as the reference camera sweep flies it, whose yaw
+    covers the whole circle on the way. Points the belief calls occupied see nothing."""
+    fractions = np.arange(1, n_views + 1) / (n_views + 1)
+    start = np.asarray(start_pose, dtype=np.float64)
+    points = start + fractions[None, :, None] * (waypoints[:, None, :] - start)  # (W, L, 5)
+    flat = points.reshape(-1, 5)
+    free = np.asarray(belief.is_free(flat[:, :3]), dtype=bool)
+    seen = np.zeros((len(flat), n_cells))
+    if free.any():
+        seen[free] = belief.visible_cells_turn(flat[free])
+    missed = (1.0 - seen).reshape(len(waypoints), n_views, -1).prod(axis=1)
+    return 1.0 - missed

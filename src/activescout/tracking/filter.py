@@ -143,16 +143,27 @@ class GridBayesFilter:
         """Motion update of every filter by :attr:`motion_rule` (module docstring)."""
         if self.n_filters == 0:
             return
-        weights = self._weights
-        if self.motion_rule == "mass-keeping":
-            weights = weights / self._reach  # 0 in buildings and where nothing is reached
-        moved = self._convolve(weights)
-        if self.motion_rule == "mass-keeping":
-            moved = moved * self._free + self._weights * self._stuck
-        elif self.motion_rule == "masked":
-            moved *= self._free
-        self._weights = moved
+        self._weights = self._moved(self._weights)
         self._normalise(no_mass=np.broadcast_to(self._uniform, self._weights.shape))
+
+    def predicted(self, steps: int) -> np.ndarray:
+        """(F, N) the weights after ``steps`` motion updates with nothing seen, leaving
+        the filters as they are (what the planner scores a view made later against)."""
+        weights = self._weights.copy()
+        for _ in range(int(steps)):
+            weights = self._moved(weights)
+            mass = weights.sum(axis=1, keepdims=True)
+            weights = np.where(mass > _MIN_ROW_MASS, weights / np.maximum(mass, _MIN_ROW_MASS),
+                               self._uniform)
+        return weights
+
+    def _moved(self, weights: np.ndarray) -> np.ndarray:
+        """(F, N) -> (F, N) one application of the motion rule, before normalising."""
+        if self.motion_rule == "mass-keeping":
+            moved = self._convolve(weights / self._reach)  # 0 in buildings and stuck cells
+            return moved * self._free + weights * self._stuck
+        moved = self._convolve(weights)
+        return moved * self._free if self.motion_rule == "masked" else moved
 
     def update(self, visibility: np.ndarray,
                detections: dict[int, np.ndarray] | None = None,

@@ -83,6 +83,11 @@ class MultiTargetTracker:
         rows = [self._row_of.get(int(t), self.spare_row) for t in target_ids]
         return means[rows].reshape(len(rows), 2)
 
+    def predicted_weights(self, steps: int) -> np.ndarray:
+        """(F, N) the filters predicted ``steps`` motion steps ahead, rows as
+        :attr:`row_target_ids`; the tracker is left as it is."""
+        return self.bank.predicted(steps)
+
     def filter_weights(self) -> np.ndarray:
         """(F, N) weights, rows ordered as :attr:`row_target_ids`."""
         return self.bank.weights
