@@ -131,3 +131,18 @@ def test_stationary_targets_skip_the_motion_step_unless_asked(tmp_path, small_ci
         metrics = pd.read_csv(tmp_path / f"p{predict}" / "metrics.csv")
         spread[predict] = metrics[[f"error_m_{i}" for i in range(config.targets)]].to_numpy()
     assert not np.array_equal(spread[False], spread[True])
+
+
+def test_reference_survey_climbs_spinning_then_turns_at_the_survey_pitch(small_city):
+    from activescout.episode.survey import reference_survey_poses
+
+    scene = small_city.scene
+    top = np.array([0.0, 0.0, scene.survey_altitude_m])
+    poses = reference_survey_poses(top, scene, 30, np.random.default_rng(0), small_city)
+    climb, turn = poses[:19], poses[19:]
+    assert len(turn) == 11 and small_city.is_free(poses[:, :3]).all()
+    assert np.all(np.diff(climb[:, 2]) >= 0) and climb[-1, 2] == pytest.approx(top[2])
+    assert climb[0, 4] == 0.0 and climb[-1, 4] == pytest.approx(scene.survey_pitch_deg)
+    assert np.ptp(np.unwrap(np.deg2rad(climb[:, 3]))) == pytest.approx(2 * np.pi)
+    assert np.all(turn[:, 2] == top[2]) and turn[-1, 4] == scene.survey_pitch_deg
+    assert np.all(np.abs(turn[:, 4] - scene.survey_pitch_deg) <= 10.0)

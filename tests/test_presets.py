@@ -25,6 +25,7 @@ REFERENCE_FIELDS = {
     "estimator": "top500",
     "negative_update": "reference",
     "camera_sweep": "reference",
+    "survey": "reference",
     "candidates": 15,
     "particles": 1,
     "objective_score": "reference",

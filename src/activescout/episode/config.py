@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from activescout.episode.survey import SURVEYS
 from activescout.errors import UserError
 from activescout.planning.choose import CHOICE_RULES
 from activescout.planning.trajectory import CAMERA_SWEEPS
@@ -52,6 +53,7 @@ class EpisodeConfig:
     seed: int = 88
     # protocol (paper, "Simulation Experiments")
     survey_images: int = 30
+    survey: str = "turn"  # episode.survey.SURVEYS: turn or reference
     planning_steps: int = 40
     control_steps: int = 30
     turn_steps: int = 10  # of each leg's control steps, those spent on the final yaw turn
@@ -127,6 +129,7 @@ class EpisodeConfig:
             ("objective_score", OBJECTIVE_SCORES),
             ("negative_update", NEGATIVE_UPDATES),
             ("camera_sweep", CAMERA_SWEEPS),
+            ("survey", SURVEYS),
         ):
             _require(
                 getattr(self, name) in valid,

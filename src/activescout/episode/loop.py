@@ -25,7 +25,7 @@ from activescout.camera import Intrinsics
 from activescout.episode.config import EpisodeConfig
 from activescout.episode.recorder import EpisodeRecorder
 from activescout.episode.scout import Plan, ScoutPlanner
-from activescout.episode.survey import free_position_near, survey_poses
+from activescout.episode.survey import free_position_near, reference_survey_poses, survey_poses
 from activescout.maps import CityMap
 from activescout.planning.objectives import OBJECTIVES
 from activescout.planning.trajectory import plan_trajectory, reference_camera_sweep
@@ -107,7 +107,12 @@ class Episode:
         self.state.target_cells = self.targets.reset(self.rng, self.city, cfg.targets)
         start = free_position_near(self.world, np.array(self._survey_position()))
         self._targets_plan()
-        for pose in survey_poses(start, self.city.scene, cfg.survey_images, self.rng):
+        if cfg.survey == "reference":
+            poses = reference_survey_poses(start, self.city.scene, cfg.survey_images, self.rng,
+                                           self.world)
+        else:
+            poses = survey_poses(start, self.city.scene, cfg.survey_images, self.rng)
+        for pose in poses:
             self._control_step(pose)
         for k in range(cfg.planning_steps):
             self.state.planning_step = k
