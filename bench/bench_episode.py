@@ -3,6 +3,7 @@
     python bench/bench_episode.py [--policy gt-mi] [--map philly_cc] [--planning-steps 40]
     python bench/bench_episode.py --policy nerf-mi --threads 1
     python bench/bench_episode.py --run-dir runs/RUN     # a run recorded before
+    python bench/bench_episode.py --visibility render    # the render-based visibility
 
 Runs the paper's protocol (4 active targets, seed 88) into a temporary folder and
 prints wall time, the per-phase totals from the metrics table (render, filter,
@@ -36,6 +37,9 @@ def main() -> None:
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                         help="any other EpisodeConfig field, e.g. --set nerf_steps=100")
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0: the cores)")
+    parser.add_argument("--visibility", choices=("heightfield", "render"), default=None,
+                        help="how the simulator decides the cells a view sees (default: "
+                        "the simulator's, ACTIVESCOUT_VISIBILITY or heightfield)")
     parser.add_argument("--run-dir", type=Path, default=None,
                         help="break down a recorded run instead of running one")
     args = parser.parse_args()
@@ -44,6 +48,11 @@ def main() -> None:
         config = json.loads((args.run_dir / "config.json").read_text())["config"]
         breakdown(summary, config, pd.read_csv(args.run_dir / "metrics.csv"), summary["wall_s"])
         return
+    if args.visibility:
+        from activescout.sim import world
+
+        world.DEFAULT_VISIBILITY = args.visibility
+        print(f"visibility: {args.visibility}")
     if args.threads:
         import torch
 

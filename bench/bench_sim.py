@@ -4,13 +4,15 @@
 
 1. RGB-D 320 x 320: `World.render` (sun baked into vertex colours, flat pass) against
    pyrender's own lit render of the same mesh (a DirectionalLight + ambient, PBR shader).
-2. `visible_cells` for one pose: its low-res depth render, and what it adds beyond it
-   (projection of every cell centre + depth compare).
-3. The planner's load: the yaw-turn union (4 headings) for `--positions` candidates,
-   against the straightforward baseline, one trimesh ray per in-view cell per view
-   (`sim/raycast.py`), timed on a sample of rays of `--baseline-views` views and scaled
-   to all their in-view cells and to the same number of views; the agreement of the two
-   on the sampled in-view cells is printed.
+2. `visible_cells` for one pose: the render path's low-res depth render, and what it
+   adds beyond it (projection of every cell centre + depth compare); the height-field
+   path (`sim/heightfield.py`, the default) against it, with the ratio.
+3. The planner's load: the yaw-turn union (4 headings) for `--positions` candidates by
+   the height field and by the render, against the straightforward baseline, one trimesh
+   ray per in-view cell per view (`sim/raycast.py`), timed on a sample of rays of
+   `--baseline-views` views and scaled to all their in-view cells and to the same number
+   of views; the agreement of each with the rays on the sampled in-view cells, and of
+   the height field with the render on every in-view cell of the unions, is printed.
 4. Resolution of the visibility render: time of the union and agreement, per size.
 
 Targets of issue 3 on a 2-core machine: >= 20 frames/s; < 10 ms beyond the render;
@@ -20,7 +22,9 @@ Targets of issue 3 on a 2-core machine: >= 20 frames/s; < 10 ms beyond the rende
 from __future__ import annotations
 
 import argparse
+import platform
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -30,7 +34,8 @@ from activescout.sim import World
 from activescout.sim.headless import pyrender, shared_renderer
 from activescout.sim.raycast import RayVisibility
 from activescout.sim.shading import split_ground
-from activescout.sim.visibility import in_view, visible_in_depth
+from activescout.sim.visibility import in_view, visible_in_depth, within_range
+from activescout.sim.world import VISIBILITY_METHODS
 
 FPS_TARGET, BEYOND_RENDER_MS, TURN_TARGET_S = 20.0, 10.0, 3.0
 
@@ -47,6 +52,17 @@ def candidate_poses(world: World, n: int, rng: np.random.Generator) -> np.ndarra
                                  scene.survey_pitch_deg + rng.uniform(-10, 10, 4 * n)])
         poses = np.concatenate([poses, batch[world.is_free(batch[:, :3])]])
     return poses[:n]
+
+
+def cpu_name() -> str:
+    """The CPU's model name (Linux), for the record of where a figure was measured."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
 
 
 def best_of(fn, repeats: int) -> float:
@@ -106,21 +122,38 @@ def bench_one_pose(world: World, poses: np.ndarray, repeats: int) -> None:
             visible_in_depth(depth, pose, k, points)
 
     beyond_s = best_of(compare, repeats) / len(poses)
-    whole_s = best_of(lambda: world.visible_cells(poses), repeats) / len(poses)
+    whole_s = best_of(lambda: world.visible_cells(poses, method="render"), repeats) / len(poses)
     print(f"visible_cells, one pose ({len(points)} cells, {k.width_px}x{k.height_px} depth): "
           f"{1e3 * whole_s:.2f} ms in all; its depth render alone {1e3 * render_s:.2f} ms; "
           f"projection + compare {1e3 * beyond_s:.2f} ms beyond the render "
           f"(target < {BEYOND_RENDER_MS:.0f} ms)")
+    range_m = world.detection_range_m
+    world.visible_cells(poses[:2], max_range_m=range_m, method="heightfield")  # compile
+    height_s = best_of(lambda: world.visible_cells(
+        poses, max_range_m=range_m, method="heightfield"), repeats) / len(poses)
+    ranged_s = best_of(lambda: world.visible_cells(
+        poses, max_range_m=range_m, method="render"), repeats) / len(poses)
+    print(f"  within detection range ({range_m:.0f} m, as an episode step asks): height field "
+          f"{1e3 * height_s:.2f} ms, render {1e3 * ranged_s:.2f} ms; "
+          f"ratio {ranged_s / height_s:.1f}x")
 
 
 def bench_turn(world: World, poses: np.ndarray, baseline_views: int, sample: int,
                repeats: int, sizes: list[int]) -> None:
     n_views = 4 * len(poses)
-    world.visible_cells_turn(poses[:2])  # warm up
-    ours = best_of(lambda: world.visible_cells_turn(poses), repeats)
-    cpu_start = time.process_time()
-    world.visible_cells_turn(poses)
-    cpu = time.process_time() - cpu_start  # all threads of this process: robust to load
+    range_m = world.detection_range_m
+    times = {}
+    for method in VISIBILITY_METHODS:
+        def turn(method=method):
+            return world.visible_cells_turn(poses, max_range_m=range_m, method=method)
+
+        world.visible_cells_turn(poses[:2], method=method)  # warm up (and compile)
+        wall = best_of(turn, repeats)
+        cpu_start = time.process_time()
+        union = turn()
+        cpu = time.process_time() - cpu_start  # all threads of this process: robust to load
+        times[method] = (wall, cpu, union)
+    (hf_s, hf_cpu, hf_union), (ours, cpu, union) = times["heightfield"], times["render"]
     # The baseline on the first candidates' turns: rays to a sample of each view's in-view
     # cells, timed and scaled by the view's in-view count (ray cost is per ray).
     views = yaw_turn(poses[:max(1, -(-baseline_views // 4))], 4).reshape(-1, 5)
@@ -139,18 +172,32 @@ def bench_turn(world: World, poses: np.ndarray, baseline_views: int, sample: int
         picked.append(chosen)
     per_view = baseline_s / len(views)
     baseline = per_view * n_views
-    print(f"yaw-turn union, {len(poses)} candidates x 4 headings: {ours:.2f} s wall, "
-          f"{cpu:.2f} s CPU (target < {TURN_TARGET_S:.0f} s); per-cell trimesh ray casts "
-          f"{per_view:.1f} s per view (timed on {sum(map(len, picked))} rays of {len(views)} "
-          f"views, scaled to their in-view cells) -> {baseline:.0f} s for {n_views} views; "
-          f"ratio {baseline / ours:.0f}x")
+    in_turn = np.stack([
+        np.any([in_view(points, q, k)[0] for q in turn_views], axis=0)
+        & within_range(points, turn_views[0], range_m)
+        for turn_views in yaw_turn(poses, 4)])
+    print(f"yaw-turn union within {range_m:.0f} m, {len(poses)} candidates x 4 headings: "
+          f"height field {hf_s:.3f} s wall ({hf_cpu:.3f} s CPU), render {ours:.2f} s wall "
+          f"({cpu:.2f} s CPU; target < {TURN_TARGET_S:.0f} s): ratio {ours / hf_s:.0f}x; "
+          f"they agree on {(hf_union == union)[in_turn].mean():.4f} of the {in_turn.sum()} "
+          f"in-view (candidate, cell) pairs, {(hf_union == union).mean():.4f} of all; cells "
+          f"seen {hf_union.sum()} and {union.sum()}")
+    print(f"  per-cell trimesh ray casts {per_view:.1f} s per view (timed on "
+          f"{sum(map(len, picked))} rays of {len(views)} views, scaled to their in-view "
+          f"cells) -> {baseline:.0f} s for {n_views} views; ratio {baseline / ours:.0f}x "
+          f"the render, {baseline / hf_s:.0f}x the height field")
+    ref = np.concatenate(reference)
+    got = np.concatenate([f[c] for f, c in zip(
+        world.visible_cells(views, method="heightfield"), picked, strict=True)])
     print(f"  {'px':>4} {'union s':>8} {'agree (in-view sample)':>23} {'IoU of visible':>15}")
+    print(f"  {'hf':>4} {hf_s:>8.3f} {(got == ref).mean():>23.4f} "
+          f"{(got & ref).sum() / max((got | ref).sum(), 1):>15.3f}")
     for px in sizes:
         kk = world.intrinsics.scaled(px)
-        t = best_of(lambda kk=kk: world.visible_cells_turn(poses, intrinsics=kk), 1)
-        fast = world.visible_cells(views, kk)
+        t = best_of(lambda kk=kk: world.visible_cells_turn(
+            poses, intrinsics=kk, method="render"), 1)
+        fast = world.visible_cells(views, kk, method="render")
         got = np.concatenate([f[c] for f, c in zip(fast, picked, strict=True)])
-        ref = np.concatenate(reference)
         iou = (got & ref).sum() / max((got | ref).sum(), 1)
         print(f"  {px:>4} {t:>8.2f} {(got == ref).mean():>23.4f} {iou:>15.3f}")
 
@@ -170,7 +217,9 @@ def main() -> None:
     rng = np.random.default_rng(0)
     poses = candidate_poses(world, max(args.positions, args.frames), rng)
     print(f"map {args.map}: {len(city.mesh.faces)} triangles, {city.grid.n_cells} cells; "
-          f"visibility renders {world.visibility_intrinsics.width_px} px")
+          f"visibility renders {world.visibility_intrinsics.width_px} px; height field "
+          f"{city.heights.top_m.shape[1]} x {city.heights.top_m.shape[0]} texels of "
+          f"{city.heights.resolution_m:.0f} m; CPU {cpu_name()}")
     bench_rgbd(world, poses[:args.frames], args.repeats)
     bench_one_pose(world, poses[:args.frames], args.repeats)
     bench_turn(world, poses[:args.positions], args.baseline_views, args.baseline_rays,

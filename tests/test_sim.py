@@ -22,6 +22,7 @@ from activescout.sim import TARGET_COLOURS, InvalidPoseError, World
 from activescout.sim.raycast import RayVisibility
 from activescout.sim.shading import Sun, split_ground, sun_shaded
 from activescout.sim.visibility import in_view
+from activescout.sim.world import VISIBILITY_METHODS
 
 # A wall facing the origin 40 m east (x = 40, y in [-10, 10], 20 m tall), a box to the
 # north-east, and a tall tower that hides what lies east of it.
@@ -140,33 +141,36 @@ def test_detection_rate_is_binomial():
     assert small.detect(pose, rng, detect_prob=1.0, min_pixels=pixels + 1) == []
 
 
-def test_visible_cells_from_above_and_behind_a_wall(world):
-    above = world.visible_cells(np.array([0.0, 0.0, 110.0, 0.0, -90.0]))
-    behind = world.visible_cells(np.array([62.0, 0.0, 5.0, 180.0, 0.0]))  # facing the wall
+@pytest.mark.parametrize("method", VISIBILITY_METHODS)
+def test_visible_cells_from_above_and_behind_a_wall(world, method):
+    above = world.visible_cells(np.array([0.0, 0.0, 110.0, 0.0, -90.0]), method=method)
+    # facing the wall
+    behind = world.visible_cells(np.array([62.0, 0.0, 5.0, 180.0, 0.0]), method=method)
     assert above.sum() > 300
     assert behind.sum() < 10
     # Cells under a building are never visible.
     assert not above[world.city.grid.inside_building].any()
 
 
-def test_visible_cells_batches_and_yaw_turn(world):
+@pytest.mark.parametrize("method", VISIBILITY_METHODS)
+def test_visible_cells_batches_and_yaw_turn(world, method):
     poses = np.array([[0.0, 0.0, 30.0, 0.0, -30.0], [0.0, -50.0, 60.0, 45.0, -45.0],
                       [-100.0, 0.0, 20.0, 90.0, -20.0]])
-    one_by_one = np.stack([world.visible_cells(p) for p in poses])
-    batched = world.visible_cells(poses.reshape(3, 1, 5))
+    one_by_one = np.stack([world.visible_cells(p, method=method) for p in poses])
+    batched = world.visible_cells(poses.reshape(3, 1, 5), method=method)
     assert batched.shape == (3, 1, world.city.grid.n_cells)
     np.testing.assert_array_equal(batched[:, 0], one_by_one)
-    turn = world.visible_cells_turn(poses, n_yaws=4)
+    turn = world.visible_cells_turn(poses, n_yaws=4, method=method)
     assert turn.shape == (3, world.city.grid.n_cells)
     assert np.all(turn >= one_by_one)  # the turn includes the first heading
     assert np.all(turn.sum(axis=1) > 1.5 * one_by_one.sum(axis=1))
 
 
-def _agreement(world, poses, n_sample, rng):
+def _agreement(world, poses, n_sample, rng, method):
     buildings, _ = split_ground(world.city.mesh)
     ray = RayVisibility(buildings)
     k = world.visibility_intrinsics
-    fast = world.visible_cells(poses)
+    fast = world.visible_cells(poses, method=method)
     agree, count, seen = 0, 0, 0
     for pose, vis in zip(poses, fast, strict=True):
         idx = np.flatnonzero(in_view(world.cell_points_m, pose, k)[0])
@@ -178,10 +182,11 @@ def _agreement(world, poses, n_sample, rng):
     return agree / count, seen
 
 
-def test_visible_cells_agree_with_ray_casts_box_city(world):
+@pytest.mark.parametrize("method", VISIBILITY_METHODS)
+def test_visible_cells_agree_with_ray_casts_box_city(world, method):
     poses = np.array([[0.0, 0.0, 30.0, 0.0, -30.0], [0.0, -150.0, 60.0, 60.0, -35.0],
                       [-150.0, 150.0, 15.0, -30.0, -10.0], [100.0, 100.0, 80.0, -135.0, -50.0]])
-    agreement, seen = _agreement(world, poses, 10_000, np.random.default_rng(0))
+    agreement, seen = _agreement(world, poses, 10_000, np.random.default_rng(0), method)
     assert seen > 200  # enough visible cells in the sample to mean something
     assert agreement > 0.98  # over in-view cells only (out-of-view ones agree trivially)
 
@@ -219,12 +224,13 @@ def test_renders_do_not_depend_on_pyrenders_node_order(philly, monkeypatch):
         assert np.array_equal(depth_reversed, depth_m)
 
 
-def test_bundled_city_visible_from_above_and_street(philly):
+@pytest.mark.parametrize("method", VISIBILITY_METHODS)
+def test_bundled_city_visible_from_above_and_street(philly, method):
     city = philly.city
-    above = philly.visible_cells(np.array([300.0, 200.0, 150.0, 0.0, -90.0]))
+    above = philly.visible_cells(np.array([300.0, 200.0, 150.0, 0.0, -90.0]), method=method)
     assert above.sum() > 150
     pose = _facing_a_wall(philly)
-    behind = philly.visible_cells(pose)
+    behind = philly.visible_cells(pose, method=method)
     assert behind.sum() < 0.1 * above.sum()
     # Cells under buildings taller than the targets' altitude are hidden, up to those
     # within half a (2.3 m) visibility pixel of a roof edge; cells on 3 m sheds are seen.
@@ -253,7 +259,8 @@ def _facing_a_wall(world):
     pytest.skip("no tall building with a free street in front of it")
 
 
-def test_bundled_city_agrees_with_ray_casts(philly):
+@pytest.mark.parametrize("method", VISIBILITY_METHODS)
+def test_bundled_city_agrees_with_ray_casts(philly, method):
     rng = np.random.default_rng(6)
     poses = []
     while len(poses) < 6:
@@ -261,7 +268,7 @@ def test_bundled_city_agrees_with_ray_casts(philly):
                       rng.uniform(-180, 180), rng.uniform(-85, -40)])
         if philly.is_free(p[:3]):
             poses.append(p)
-    agreement, seen = _agreement(philly, np.array(poses), 50, rng)
+    agreement, seen = _agreement(philly, np.array(poses), 50, rng, method)
     assert seen > 50  # of 300 sampled in-view cells
     assert agreement > 0.98
 

@@ -19,6 +19,7 @@ class GroundTruthMap(SceneBelief):
         self.n_yaws = n_yaws
 
     def visible_cells_turn(self, poses: np.ndarray) -> np.ndarray:
+        # by the world's visibility method: the height field unless told "render"
         visible = self.world.visible_cells_turn(
             poses,
             n_yaws=self.n_yaws,

@@ -2,12 +2,15 @@
 
 Everything the scout perceives goes through here: RGB-D renders, target detections
 (exact per-target pixel masks from a segmentation pass, which includes the depth test
-against the city), and the filter cells a view sees (low-resolution occluder depth
-renders compared with the projected cell centres). Poses follow :mod:`activescout.camera`.
+against the city), and the filter cells a view sees: by default line of sight over the
+city's height field (:mod:`activescout.sim.heightfield`), or, as the reference,
+low-resolution occluder depth renders compared with the projected cell centres
+(``visibility="render"``). Poses follow :mod:`activescout.camera`.
 """
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,6 +27,7 @@ from activescout.camera import (
 from activescout.errors import UserError
 from activescout.maps.city import CityMap
 from activescout.sim.headless import pyrender, shared_renderer
+from activescout.sim.heightfield import HeightFieldVisibility
 from activescout.sim.shading import Sun, split_ground, sun_shaded, target_box
 from activescout.sim.visibility import (
     DEFAULT_TOLERANCE_M,
@@ -40,6 +44,13 @@ SKY_RGBA = (0.62, 0.75, 0.90, 1.0)
 #: 64 px: 97.9-99 %); a view costs ~3 ms of fixed work plus ~1 ms per 64 x 64 pixels,
 #: so the yaw-turn union of 100 candidates stays under 3 s.
 VISIBILITY_PX = 128
+#: How :meth:`World.visible_cells` decides what a view sees: line of sight over the
+#: height field (no GL; tens of times faster, and as close to per-cell ray casts as the
+#: render, tests/test_heightfield.py) or depth renders (the reference).
+VISIBILITY_METHODS = ("heightfield", "render")
+#: The method of a World built without one (``ACTIVESCOUT_VISIBILITY=render`` selects
+#: the reference for a whole run, as bench/bench_episode.py --visibility does).
+DEFAULT_VISIBILITY = os.environ.get("ACTIVESCOUT_VISIBILITY", "heightfield")
 ZNEAR_M = 0.5
 _FLAGS_RGB = pyrender.RenderFlags.FLAT  # lighting is baked into the vertex colours
 # SEG disables multisampling, so every depth sample lies at its pixel centre, matching
@@ -71,8 +82,12 @@ class World:
         intrinsics: Intrinsics = Intrinsics(),
         visibility_px: int = VISIBILITY_PX,
         sun: Sun = Sun(),
+        visibility: str | None = None,
     ):
         self.city = city
+        #: Default method of :meth:`visible_cells` (one of :data:`VISIBILITY_METHODS`).
+        self.visibility = _check_method(visibility or DEFAULT_VISIBILITY)
+        self._heightfield = HeightFieldVisibility(city.heights)
         self.intrinsics = intrinsics
         aspect = intrinsics.height_px / intrinsics.width_px
         #: Default intrinsics of visibility renders: same FOV, low resolution.
@@ -193,19 +208,29 @@ class World:
         intrinsics: Intrinsics | None = None,
         tolerance_m: float = DEFAULT_TOLERANCE_M,
         max_range_m: float = np.inf,
+        method: str | None = None,
     ) -> np.ndarray:
         """(..., N) bool over ``city.grid`` cells for poses (..., 5): the cell centre at
-        the target altitude is in the image and not behind a building (z-depth at most
-        the building depth at its pixel + ``tolerance_m``; no building there: visible).
+        the target altitude is in the image and not behind a building.
 
-        Renders buildings only at ``intrinsics`` (default :attr:`visibility_intrinsics`):
-        the ground cannot hide a point above it, and leaving it out keeps the coarse
-        pixels of an oblique street from masking cells standing just above it.
-        ``max_range_m`` (e.g. :attr:`detection_range_m`) also drops cells farther away.
+        ``method`` (default :attr:`visibility`): "heightfield" walks the segment from the
+        camera to the cell over the city's height field (a building closer than
+        ``tolerance_m`` to the cell does not hide it); "render" renders buildings only
+        at ``intrinsics`` and compares z-depths (the cell is hidden when its z-depth
+        exceeds the building depth at its pixel + ``tolerance_m``; no building there:
+        visible). The ground cannot hide a point above it: both leave it out, which
+        also keeps the coarse pixels of an oblique street from masking cells standing
+        just above it. ``intrinsics`` (default :attr:`visibility_intrinsics`) give the
+        field of view, and for "render" the resolution. ``max_range_m`` (e.g.
+        :attr:`detection_range_m`) also drops cells farther away.
         """
         poses = self.check_poses(poses)
         intrinsics = intrinsics or self.visibility_intrinsics
         flat = poses.reshape(-1, 5)
+        if _check_method(method or self.visibility) == "heightfield":
+            out = self._heightfield.visible(
+                flat[:, None], self.cell_points_m, intrinsics, max_range_m, tolerance_m)
+            return out.reshape(poses.shape[:-1] + out.shape[1:])
         out = np.empty((len(flat), len(self.cell_points_m)), dtype=bool)
         for i, pose in enumerate(flat):  # one GL draw per view; cells are vectorised
             depth_m = self._depth(pose, intrinsics, {self._occluders: 0})
@@ -221,13 +246,22 @@ class World:
         intrinsics: Intrinsics | None = None,
         tolerance_m: float = DEFAULT_TOLERANCE_M,
         max_range_m: float = np.inf,
+        method: str | None = None,
     ) -> np.ndarray:
         """(..., N) bool: cells seen from any of ``n_yaws`` headings of a full yaw turn at
-        each pose (``camera.yaw_turn``), the visibility of a planning candidate."""
+        each pose (``camera.yaw_turn``), the visibility of a planning candidate. The
+        height field's line of sight is computed once per position for all headings."""
         if int(n_yaws) < 1:
             raise ValueError(f"n_yaws must be at least 1, got {n_yaws}")
-        turned = yaw_turn(self.check_poses(poses), int(n_yaws))
-        return self.visible_cells(turned, intrinsics, tolerance_m, max_range_m).any(axis=-2)
+        poses = self.check_poses(poses)
+        turned = yaw_turn(poses, int(n_yaws))
+        if _check_method(method or self.visibility) == "heightfield":
+            out = self._heightfield.visible(
+                turned.reshape(-1, int(n_yaws), 5), self.cell_points_m,
+                intrinsics or self.visibility_intrinsics, max_range_m, tolerance_m)
+            return out.reshape(poses.shape[:-1] + out.shape[1:])
+        return self.visible_cells(
+            turned, intrinsics, tolerance_m, max_range_m, method="render").any(axis=-2)
 
     # --- free space (ground truth) -----------------------------------------------------
 
@@ -285,6 +319,13 @@ class World:
         return depth_m
 
 
+def _check_method(method: str) -> str:
+    if method not in VISIBILITY_METHODS:
+        raise UserError(
+            f"unknown visibility method {method!r}; choose one of {', '.join(VISIBILITY_METHODS)}")
+    return method
+
+
 def _mesh(meshes) -> pyrender.Mesh:
     """A trimesh, or a list of them (one primitive each, drawn in that order)."""
     return pyrender.Mesh.from_trimesh(meshes, smooth=False)
@@ -303,4 +344,4 @@ def _seg_colour(index: int) -> tuple[int, int, int]:
     return (code % 256, code // 256, 0)
 
 
-__all__ = ["SKY_DEPTH_M", "Detection", "InvalidPoseError", "World"]
+__all__ = ["SKY_DEPTH_M", "VISIBILITY_METHODS", "Detection", "InvalidPoseError", "World"]

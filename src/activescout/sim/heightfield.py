@@ -1,0 +1,205 @@
+"""Which filter cells a view sees, from the city's height field instead of a render.
+
+The city is extruded footprints, so a 2.5-D height field (``CityMap.heights``: the top
+of the buildings on a 2 m raster) says where it is solid: a point is inside a building
+iff its z is below the raster value at its xy. A cell is seen from a camera when
+
+* it is in the view (the same projection and image bounds as
+  :func:`activescout.sim.visibility.in_view`),
+* it is within ``max_range_m`` of the camera, and
+* the segment from the camera to it passes over every height-field texel it crosses
+  (line of sight), but for its last ``tolerance_m`` (the render path's depth slack).
+
+Line of sight is exact against the raster: the segment's texels are walked in order
+(Amanatides and Woo's grid traversal), and in each the segment's lowest z (an end of
+the stretch inside it, z being linear in the parameter) is compared with the texel's
+top. A max-pool of the raster in blocks of :data:`BLOCK_TEXELS` texels is walked first,
+and only blocks the segment dips into are walked texel by texel: most of a segment
+from a camera 100 m up runs above every roof near it. The walk starts at the cell and
+ends at the camera, so a cell hidden by the building next to it is decided in a few
+texels.
+
+The yaw turn of a planning candidate shares its position: line of sight is computed
+once per position and cell, for the cells any of the headings has in view.
+
+Compared with the render path (``World.visible_cells(..., method="render")``, 128-px
+depth renders) this needs no GL and no pixels: the kernel is exact where the render is
+quantised by its pixels, and approximate where the raster is (footprint edges to ~1 m,
+overhangs counted solid down to the ground). ``tests/test_heightfield.py`` measures the
+agreement of the two and with per-cell ray casts on the bundled cities.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from activescout.camera import Intrinsics, pose_to_matrix
+from activescout.maps.city import HeightField
+
+#: Side of the max-pool blocks, in texels (16 m at the 2 m raster).
+BLOCK_TEXELS = 8
+
+_FLAGS = dict(nogil=True, cache=True, boundscheck=False, error_model="numpy")
+
+
+def block_max(top_m: np.ndarray, block: int = BLOCK_TEXELS) -> np.ndarray:
+    """(ceil(rows / block), ceil(cols / block)) max of ``top_m`` over each block."""
+    rows, cols = top_m.shape
+    pad = np.zeros((-(-rows // block) * block, -(-cols // block) * block), dtype=top_m.dtype)
+    pad[:rows, :cols] = top_m
+    r, c = pad.shape
+    return pad.reshape(r // block, block, c // block, block).max(axis=(1, 3))
+
+
+class HeightFieldVisibility:
+    """Line of sight over a :class:`HeightField`, with the frustum and range tests."""
+
+    def __init__(self, heights: HeightField, block: int = BLOCK_TEXELS):
+        self.heights = heights
+        self.block = int(block)
+        self._top = np.ascontiguousarray(heights.top_m, dtype=np.float64)
+        self._blocks = np.ascontiguousarray(block_max(self._top, self.block))
+
+    def visible(
+        self,
+        poses: np.ndarray,
+        points_m: np.ndarray,
+        intrinsics: Intrinsics,
+        max_range_m: float = np.inf,
+        tolerance_m: float = 0.0,
+    ) -> np.ndarray:
+        """(P, N) bool for poses (P, Y, 5), all Y of a row at one position (a yaw turn;
+        Y = 1 for single views) and points (N, 3): the point is seen from any of the Y
+        headings."""
+        poses = np.asarray(poses, dtype=np.float64)
+        if poses.ndim != 3 or poses.shape[-1] != 5:
+            raise ValueError(f"poses must have shape (P, Y, 5), got {poses.shape}")
+        rotations = np.ascontiguousarray(pose_to_matrix(poses)[..., :3, :3])
+        positions = np.ascontiguousarray(poses[:, 0, :3])
+        points_m = np.ascontiguousarray(points_m, dtype=np.float64).reshape(-1, 3)
+        x0, y0 = self.heights.origin_m
+        camera = np.array([intrinsics.focal_px, intrinsics.cx_px, intrinsics.cy_px,
+                           intrinsics.width_px, intrinsics.height_px], dtype=np.float64)
+        out = np.zeros((len(positions), len(points_m)), dtype=bool)
+        if len(positions) and len(points_m):
+            _visible(self._top, self._blocks, self.block, float(x0), float(y0),
+                     float(self.heights.resolution_m), positions, rotations, points_m,
+                     camera, float(max_range_m), float(tolerance_m), out)
+        return out
+
+
+@njit(parallel=True, **_FLAGS)
+def _visible(top, blocks, block, x0, y0, res, positions, rotations, points, camera,
+             max_range, tolerance, out):
+    """``out[p, n]``: point n in view of a heading of position p, in range, in sight."""
+    focal, cx, cy, width, height = camera[0], camera[1], camera[2], camera[3], camera[4]
+    for p in prange(positions.shape[0]):
+        ax, ay, az = positions[p, 0], positions[p, 1], positions[p, 2]
+        for n in range(points.shape[0]):
+            dx = points[n, 0] - ax
+            dy = points[n, 1] - ay
+            dz = points[n, 2] - az
+            dist = np.sqrt(dx * dx + dy * dy + dz * dz)
+            if dist > max_range:
+                continue
+            if not _in_any_view(rotations[p], dx, dy, dz, focal, cx, cy, width, height):
+                continue
+            out[p, n] = _line_clear(top, blocks, block, x0, y0, res, points[n, 0],
+                                    points[n, 1], points[n, 2], ax, ay, az, dist, tolerance)
+
+
+@njit(**_FLAGS)
+def _in_any_view(rotations, dx, dy, dz, focal, cx, cy, width, height):
+    """Whether offset (dx, dy, dz) from the camera projects into the image of any of the
+    rotations (Y, 3, 3), as :func:`activescout.camera.project_points` projects."""
+    for y in range(rotations.shape[0]):
+        r = rotations[y]
+        xc = dx * r[0, 0] + dy * r[1, 0] + dz * r[2, 0]
+        yc = dx * r[0, 1] + dy * r[1, 1] + dz * r[2, 1]
+        z = -(dx * r[0, 2] + dy * r[1, 2] + dz * r[2, 2])
+        if z <= 0.0:
+            continue
+        u = cx + focal * xc / z
+        v = cy - focal * yc / z
+        if 0.0 <= u < width and 0.0 <= v < height:
+            return True
+    return False
+
+
+@njit(**_FLAGS)
+def _axis(start, delta, t0):
+    """DDA set-up along one axis from ``start + t0 * delta``: (cell, step, t of the next
+    boundary, t per cell)."""
+    x = start + t0 * delta
+    cell = int(np.floor(x))
+    if delta > 0.0:
+        return cell, 1, t0 + (cell + 1 - x) / delta, 1.0 / delta
+    if delta < 0.0:
+        return cell, -1, t0 + (x - cell) / -delta, -1.0 / delta
+    return cell, 0, np.inf, np.inf
+
+
+@njit(**_FLAGS)
+def _clip(start, delta, size, t0, t1):
+    """The part of [t0, t1] where ``start + t * delta`` lies in [0, size)."""
+    if delta == 0.0:
+        if start < 0.0 or start >= size:
+            return 1.0, 0.0
+        return t0, t1
+    ta = (0.0 - start) / delta
+    tb = (size - start) / delta
+    if ta > tb:
+        ta, tb = tb, ta
+    return max(t0, ta), min(t1, tb)
+
+
+@njit(**_FLAGS)
+def _march(grid, gx, gy, ddx, ddy, z0, ddz, t0, t1):
+    """Walk the cells of ``grid`` (in its own units) crossed by ``(gx, gy) + t (ddx,
+    ddy)`` for t in [t0, t1]; return the first t interval (of positive length) where
+    the segment's z (``z0 + t ddz``) dips below the cell's value, or (1, 0) when none
+    does."""
+    ix, sx, tx, dtx = _axis(gx, ddx, t0)
+    iy, sy, ty, dty = _axis(gy, ddy, t0)
+    rows, cols = grid.shape
+    t = t0
+    while t < t1:
+        te = min(tx, ty, t1)
+        if te > t and 0 <= iy < rows and 0 <= ix < cols:  # corners touched count not
+            low = min(z0 + t * ddz, z0 + te * ddz)
+            if low < grid[iy, ix]:
+                return t, te
+        t = te
+        if tx < ty:
+            ix += sx
+            tx += dtx
+        else:
+            iy += sy
+            ty += dty
+    return 1.0, 0.0
+
+
+@njit(**_FLAGS)
+def _line_clear(top, blocks, block, x0, y0, res, bx, by, bz, ax, ay, az, dist, tolerance):
+    """No texel of ``top`` above the segment from point b to camera a, but within
+    ``tolerance`` of b. Blocks of ``blocks`` the segment stays above are skipped."""
+    gx, gy = (bx - x0) / res, (by - y0) / res  # texels, from the point
+    ddx, ddy, ddz = (ax - bx) / res, (ay - by) / res, az - bz
+    t0 = min(1.0, tolerance / dist) if dist > 0.0 else 1.0
+    rows, cols = top.shape
+    t0, t1 = _clip(gx, ddx, cols, t0, 1.0)
+    t0, t1 = _clip(gy, ddy, rows, t0, t1)
+    inv = 1.0 / block
+    while t0 < t1:  # block after block the segment dips into
+        ta, tb = _march(blocks, gx * inv, gy * inv, ddx * inv, ddy * inv, bz, ddz, t0, t1)
+        if ta > tb:
+            return True
+        fa, fb = _march(top, gx, gy, ddx, ddy, bz, ddz, ta, tb)
+        if fa <= fb:
+            return False
+        t0 = tb
+    return True
+
+
+__all__ = ["BLOCK_TEXELS", "HeightFieldVisibility", "block_max"]
