@@ -103,9 +103,31 @@ def test_walls_and_roofs_differ_in_shade():
     assert min(abs(a - b) for i, a in enumerate(shades) for b in shades[i + 1:]) > 10
 
 
-def test_target_behind_building_hidden_in_open_detected(world):
+@pytest.fixture(scope="module")
+def pixel_world():
+    return World(box_city([WALL, NORTH_EAST, TOWER]), detect_rule="pixels")
+
+
+@pytest.mark.parametrize("method", VISIBILITY_METHODS)
+def test_point_rule_detects_at_the_centre_what_a_cell_test_sees(world, method):
+    pose = np.array([0.0, 0.0, 10.0, 0.0, -10.0])
+    world.set_targets([[70.0, 0.0, 4.0], [20.0, -6.0, 4.0]])  # 0 behind the wall
+    try:
+        seen = world.visible_points(pose, world.targets_m, max_range_m=world.detection_range_m,
+                                    method=method)
+        assert seen.tolist() == [False, True]
+        detections = world.detect(pose, np.random.default_rng(0), detect_prob=1.0)
+        assert [d.target_index for d in detections] == [1]
+        np.testing.assert_array_equal(detections[0].position_m, [20.0, -6.0, 4.0])
+        assert world.detect(pose, np.random.default_rng(0), detect_prob=0.0) == []
+    finally:
+        world.set_targets(np.zeros((0, 3)))
+
+
+def test_target_behind_building_hidden_in_open_detected(pixel_world):
     # From (0, 0, 10) looking east and a little down: target 0 behind the wall, target 1
     # in the open in front of it.
+    world = pixel_world
     pose = np.array([0.0, 0.0, 10.0, 0.0, -10.0])
     world.set_targets([[70.0, 0.0, 4.0], [20.0, -6.0, 4.0]])
     try:

@@ -23,6 +23,9 @@ SCENE_TERMS = ("rgb", "depth", "occ")
 
 class SceneBelief(ABC):
     name: str = "belief"
+    #: Whether :meth:`observe` learns from the scout's images; a run that neither
+    #: learns from them nor records them renders none.
+    needs_images: bool = False
 
     @abstractmethod
     def visible_cells_turn(self, poses: np.ndarray) -> np.ndarray:

@@ -49,6 +49,7 @@ PSNR_PIXELS = 1024
 
 class NerfBelief(SceneBelief):
     name = "nerf"
+    needs_images = True
     metric_names = ("loss", "psnr_db", "train_s", "eval_s", "images")
 
     def __init__(

@@ -97,6 +97,9 @@ class Episode:
             leg_views=config.leg_views,
         )
         self.recorder = recorder
+        # The camera images feed only a learning belief and the log; without either the
+        # simulator needs no render (detections and seen cells come from line of sight).
+        self._needs_images = self.belief.needs_images or recorder.record_images
         self.progress = progress
         self.state = EpisodeState()
 
@@ -143,7 +146,7 @@ class Episode:
         true_m = self.city.grid.points_at(self.city.scene.target_altitude_m)[state.target_cells]
         self.world.set_targets(true_m)
         with timer("render"):
-            rgb, depth_m = self.world.render(pose)
+            rgb, depth_m = self.world.render(pose) if self._needs_images else (None, None)
             detections = self.world.detect(
                 pose, self.rng, detect_prob=cfg.detect_prob, intrinsics=self.visibility_intrinsics
             )
@@ -163,8 +166,9 @@ class Episode:
             by_estimator = {
                 name: self.tracker.estimates(np.arange(cfg.targets), name) for name in ESTIMATORS
             }
-        with timer("belief"):
-            self.belief.observe(rgb, depth_m, pose)
+        if rgb is not None:
+            with timer("belief"):
+                self.belief.observe(rgb, depth_m, pose)
         errors_by_estimator = {
             name: tracking_errors_m(true_m[:, :2], est) for name, est in by_estimator.items()
         }

@@ -195,15 +195,23 @@ class World:
         occluder render of the ``point`` rule (default :attr:`visibility_intrinsics`,
         the renders that decide which cells are seen).
 
-        A detection's position is the mean of the target's back-projected pixels; a
-        ``point`` detection without a pixel of its own (a sub-pixel box) is at the
-        target's centre, where the reference's point sprite back-projects."""
+        A ``point`` detection is at the target's centre, where the reference's point
+        sprite back-projects; its visibility is the test :meth:`visible_cells` applies
+        to cell centres (by :attr:`visibility`), so it needs no render of its own. A
+        ``pixels`` detection's position is the mean of the target's back-projected
+        pixels in a segmentation render."""
         if not 0.0 <= detect_prob <= 1.0:
             raise ValueError(f"detect_prob must be in [0, 1], got {detect_prob}")
         pose = self.check_poses(pose).reshape(5)
         n_targets = len(self.targets_m)
         if n_targets == 0:
             return []
+        if self.detect_rule == "point":
+            draws = rng.random(n_targets) < detect_prob
+            detectable = self.visible_points(pose, self.targets_m, intrinsics,
+                                             max_range_m=self.detection_range_m)
+            return [Detection(int(i), self.targets_m[i].copy(), 0)
+                    for i in np.flatnonzero(detectable & draws)]
         seg_map = {self._city: 0}
         seg_map.update(
             {node: _seg_colour(i) for i, node in enumerate(self._target_nodes[:n_targets])}
@@ -219,15 +227,7 @@ class World:
         sums = np.stack([np.bincount(pixel_ids, points[:, k], n_targets) for k in range(3)], 1)
         draws = rng.random(n_targets) < detect_prob
         in_range = within_range(self.targets_m, pose, self.detection_range_m)
-        if self.detect_rule == "point":
-            occluders = self._depth(pose, intrinsics or self.visibility_intrinsics,
-                                    {self._occluders: 0})
-            detectable = visible_in_depth(
-                occluders, pose, intrinsics or self.visibility_intrinsics, self.targets_m
-            )
-        else:
-            detectable = counts >= min_pixels
-        detected = np.flatnonzero(detectable & in_range & draws)
+        detected = np.flatnonzero((counts >= min_pixels) & in_range & draws)
         return [
             Detection(int(i), sums[i] / counts[i] if counts[i] else self.targets_m[i].copy(),
                       int(counts[i]))
@@ -256,19 +256,34 @@ class World:
         field of view, and for "render" the resolution. ``max_range_m`` (e.g.
         :attr:`detection_range_m`) also drops cells farther away.
         """
+        return self.visible_points(poses, self.cell_points_m, intrinsics, tolerance_m,
+                                   max_range_m, method)
+
+    def visible_points(
+        self,
+        poses: np.ndarray,
+        points_m: np.ndarray,
+        intrinsics: Intrinsics | None = None,
+        tolerance_m: float = DEFAULT_TOLERANCE_M,
+        max_range_m: float = np.inf,
+        method: str | None = None,
+    ) -> np.ndarray:
+        """(..., M) bool for poses (..., 5) and points (M, 3): the test of
+        :meth:`visible_cells` for any points (a target's centre, say)."""
         poses = self.check_poses(poses)
+        points_m = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
         intrinsics = intrinsics or self.visibility_intrinsics
         flat = poses.reshape(-1, 5)
         if _check_method(method or self.visibility) == "heightfield":
             out = self._heightfield.visible(
-                flat[:, None], self.cell_points_m, intrinsics, max_range_m, tolerance_m)
+                flat[:, None], points_m, intrinsics, max_range_m, tolerance_m)
             return out.reshape(poses.shape[:-1] + out.shape[1:])
-        out = np.empty((len(flat), len(self.cell_points_m)), dtype=bool)
-        for i, pose in enumerate(flat):  # one GL draw per view; cells are vectorised
+        out = np.empty((len(flat), len(points_m)), dtype=bool)
+        for i, pose in enumerate(flat):  # one GL draw per view; points are vectorised
             depth_m = self._depth(pose, intrinsics, {self._occluders: 0})
-            out[i] = visible_in_depth(depth_m, pose, intrinsics, self.cell_points_m, tolerance_m)
+            out[i] = visible_in_depth(depth_m, pose, intrinsics, points_m, tolerance_m)
             if np.isfinite(max_range_m):
-                out[i] &= within_range(self.cell_points_m, pose, max_range_m)
+                out[i] &= within_range(points_m, pose, max_range_m)
         return out.reshape(poses.shape[:-1] + out.shape[1:])
 
     def visible_cells_turn(
