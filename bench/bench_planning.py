@@ -160,7 +160,8 @@ def main() -> None:
     t0 = time.perf_counter()
     for i in range(steps):
         if i % 30 == 0:
-            seen = rng.random(n) < 0.5  # new views: goals become seen, targets re-plan
+            seen = rng.random(n) < 0.5  # a planning step: new views, the targets re-plan
+            policy.plan(cells, seen, rng)
         cells = policy.step(cells, seen, rng)
     t_targets = (time.perf_counter() - t0) / steps
     print(f"4 active targets, one step    : {1e3 * t_targets:9.2f} ms (mean of {steps})")
