@@ -7,13 +7,13 @@ import importlib
 import typer
 
 MODULES = [
-    "cli.maps_cmd",
-    "cli.fetch_map",
-    "cli.run",
-    "cli.report",
-    "cli.sweep",
-    "cli.render",
-    "cli.nerf_fit",
+    "activescout.cli.maps_cmd",
+    "activescout.cli.fetch_map",
+    "activescout.cli.run",
+    "activescout.cli.report",
+    "activescout.cli.sweep",
+    "activescout.cli.render",
+    "activescout.cli.nerf_fit",
 ]
 
 

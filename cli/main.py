@@ -35,7 +35,7 @@ def _root(
 
 
 def _register() -> None:
-    from cli.commands import register_all
+    from activescout.cli.commands import register_all
 
     register_all(app)
 

@@ -193,7 +193,7 @@ def test_bad_files_raise_one_line_and_leave_no_folder(tmp_path, maps_root, make,
 
 
 def test_cli_reports_bad_file_on_one_line(tmp_path, maps_root, monkeypatch, capsys):
-    from cli.main import main
+    from activescout.cli.main import main
 
     path = _html(tmp_path)
     monkeypatch.setattr(sys, "argv", ["activescout", "fetch-map", "--osm-file", str(path),
@@ -207,7 +207,7 @@ def test_cli_reports_bad_file_on_one_line(tmp_path, maps_root, monkeypatch, caps
 
 
 def test_cli_builds_a_local_file_with_preview(tmp_path, maps_root, monkeypatch, capsys):
-    from cli.main import main
+    from activescout.cli.main import main
 
     path = small_town().write(tmp_path / "town.osm")
     preview = tmp_path / "out" / "town.png"

@@ -340,7 +340,7 @@ def test_render_batch_shapes(scene, trained):
 def test_cli_nerf_fit_refuses_cuda_without_gpu():
     from typer.testing import CliRunner
 
-    from cli.main import app
+    from activescout.cli.main import app
 
     result = CliRunner().invoke(app, ["nerf-fit", "--device", "cuda", "--images", "1"])
     assert isinstance(result.exception, UserError) and "no GPU" in str(result.exception)

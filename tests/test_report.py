@@ -137,7 +137,7 @@ def test_folder_without_runs_is_a_clear_error(tmp_path):
     with pytest.raises(UserError, match="no runs found"):
         load_runs([tmp_path])
     done = subprocess.run(
-        [sys.executable, "-m", "cli.main", "report", str(tmp_path)],
+        [sys.executable, "-m", "activescout.cli.main", "report", str(tmp_path)],
         capture_output=True,
         text=True,
         cwd=Path(__file__).parents[1],
@@ -147,7 +147,7 @@ def test_folder_without_runs_is_a_clear_error(tmp_path):
 
 
 def test_cli_report_prints_the_table_and_compares_with_the_paper(sweep, tmp_path):
-    from cli.main import app
+    from activescout.cli.main import app
 
     result = CliRunner().invoke(
         app, ["report", str(sweep), "--out", str(tmp_path), "--compare-paper", "--no-plots"]
@@ -243,7 +243,7 @@ def test_view_save_writes_an_rrd_rerun_loads_back(sweep, tmp_path, small_city):
 
 
 def test_cli_view_save_on_a_cut_off_run(sweep, tmp_path):
-    from cli.main import app
+    from activescout.cli.main import app
 
     crashed = tmp_path / "crashed"
     shutil.copytree(sweep / "gt-map" / "s1", crashed)

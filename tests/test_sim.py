@@ -300,8 +300,8 @@ def test_render_cli_writes_rgb_and_depth(tmp_path, monkeypatch):
     from PIL import Image
     from typer.testing import CliRunner
 
+    from activescout.cli.main import app
     from activescout.maps import save_city
-    from cli.main import app
 
     save_city(box_city([WALL, TOWER], name="clibox"), tmp_path / "maps" / "clibox")
     monkeypatch.setenv("ACTIVESCOUT_MAPS_DIR", str(tmp_path / "maps"))

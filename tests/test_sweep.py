@@ -146,7 +146,7 @@ def test_set_values_and_sweep_file(tmp_path):
     ],
 )
 def test_bad_input_is_one_clear_line_and_writes_nothing(maps_dir, tmp_path, args, message):
-    from cli.main import app
+    from activescout.cli.main import app
 
     sweep_file = tmp_path / "bad.toml"
     sweep_file.write_text('maps = ["tiny"]\npolicies = ["gt-mi"]\nsedes = [1]\n')
@@ -159,7 +159,7 @@ def test_bad_input_is_one_clear_line_and_writes_nothing(maps_dir, tmp_path, args
 
 
 def test_cli_runs_a_sweep_file_with_set_overrides(maps_dir, one_by_one, tmp_path):
-    from cli.main import app
+    from activescout.cli.main import app
 
     path = tmp_path / "sweep.toml"
     settings = "".join(f"{k} = {v}\n" for k, v in {**TINY, "planning_steps": 9}.items())
@@ -217,7 +217,7 @@ def test_report_is_made_on_the_sweep(local_sweep):
 def test_interrupted_sweep_resumes_with_only_the_missing_runs(maps_dir, one_by_one, tmp_path):
     """Ctrl-C a real `activescout sweep` after its first run, then rerun it."""
     out = tmp_path / "cut"
-    cmd = [sys.executable, "-m", "cli.main", "sweep", "--maps", "tiny", "--policies",
+    cmd = [sys.executable, "-m", "activescout.cli.main", "sweep", "--maps", "tiny", "--policies",
            "gt-mi,gt-map", "--seeds", "3,4", *TINY_SETS, "--workers", "1", "--no-report",
            "--out", str(out)]
     process = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
