@@ -33,7 +33,7 @@ from activescout.maps.osm import NoBuildingsError, OsmExtract, read_osm
 from activescout.maps.preview import render_preview
 from activescout.maps.projection import LocalProjection
 from activescout.maps.scene import SceneParams
-from activescout.maps.store import bundled_scenes, maps_dir
+from activescout.maps.store import bundled_dir, bundled_scenes, writable_maps_dir
 
 OVERPASS_ENV = "ACTIVESCOUT_OVERPASS_URL"
 DEFAULT_OVERPASS_URL = "https://overpass-api.de/api/interpreter"
@@ -68,7 +68,7 @@ def fetch_bundled(name: str, force: bool = False, progress: Progress | None = No
         raise UserError(f"{name!r} is not a bundled map (bundled: {', '.join(sorted(scenes))}); "
                         f"for another city pass --osm-file PATH or --bbox S,W,N,E")
     scene = scenes[name]
-    path = maps_dir() / scene.source
+    path = bundled_dir() / scene.source
     if not path.is_file():
         raise UserError(f"the bundled extract {path} of {name!r} is missing; restore it "
                         f"with `git checkout maps/{scene.source}`")
@@ -151,7 +151,7 @@ def target_folder(name: str, force: bool) -> Path:
     if not _NAME.match(name or ""):
         raise UserError(f"map name {name!r} is not valid; use letters, digits, '_', '-' or '.' "
                         f"(up to 64, not starting with a dot), e.g. --name paris_centre")
-    folder = maps_dir() / name
+    folder = writable_maps_dir() / name
     if (folder.exists() or (folder / META_FILE).exists()) and not force:
         raise UserError(f"map {name!r} already exists in {folder}; pass --force to rebuild it")
     return folder
