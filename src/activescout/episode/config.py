@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from activescout.errors import UserError
+from activescout.planning.choose import RULES as CHOICE_RULES
 from activescout.targets import TARGET_POLICIES
 from activescout.tracking import DEFAULT_KERNEL, KERNELS
 
@@ -124,6 +125,12 @@ class EpisodeConfig:
             f"unknown device {self.device!r}; use auto, cpu or cuda",
         )
         _require(self.lambda_ >= 0, f"--lambda must be non-negative, got {self.lambda_}")
+        _require(self.seed >= 0, f"--seed must be a non-negative integer, got {self.seed}")
+        _require(
+            self.choice in ("", *CHOICE_RULES),
+            f"unknown choice rule {self.choice!r}; choose one of {', '.join(CHOICE_RULES)}, "
+            "or leave it empty for the policy's own rule",
+        )
 
     @property
     def uses_nerf(self) -> bool:
