@@ -10,6 +10,7 @@ from activescout.errors import UserError
 from activescout.recording.mcap_log import read_log
 
 
+@pytest.mark.slow
 def test_short_episode_writes_every_channel_per_step(tmp_path, small_city, tiny_config):
     summary = run_episode(tiny_config, tmp_path / "run", city=small_city)
     steps = tiny_config.total_steps
@@ -43,6 +44,7 @@ def test_short_episode_writes_every_channel_per_step(tmp_path, small_city, tiny_
     assert summary["te_mean_m"] == pytest.approx(errors.mean(axis=0).mean())
 
 
+@pytest.mark.slow
 def test_same_seed_same_tables_other_seed_differs(tmp_path, small_city, tiny_config):
     tables = []
     for name, seed in (("a", 5), ("b", 5), ("c", 6)):
@@ -53,6 +55,7 @@ def test_same_seed_same_tables_other_seed_differs(tmp_path, small_city, tiny_con
     assert not tables[0].equals(tables[2])
 
 
+@pytest.mark.slow
 def test_scout_never_flies_inside_buildings(tmp_path, small_city, tiny_config):
     run_episode(tiny_config.override(planning_steps=5), tmp_path / "run", city=small_city)
     metrics = pd.read_csv(tmp_path / "run" / "metrics.csv")
@@ -94,6 +97,7 @@ def test_unknown_map_names_the_available_ones_and_writes_nothing(tmp_path, tiny_
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.slow
 def test_tracking_improves_on_stationary_targets(tmp_path, small_city, tiny_config):
     config = tiny_config.override(target_policy="stationary", planning_steps=4)
     run_episode(config, tmp_path / "run", city=small_city)

@@ -48,6 +48,7 @@ def _source_counts(path: Path) -> dict[str, int]:
 
 
 @pytest.mark.parametrize("name", ["philly_cc", "nyc_stuy"])
+@pytest.mark.slow
 def test_building_counts_match_the_source(bundled, name):
     built, city, _ = bundled[name]
     source = _source_counts(REPO_MAPS / f"{name}.osm.pbf")
@@ -69,6 +70,7 @@ def test_building_counts_match_the_source(bundled, name):
 
 
 @pytest.mark.parametrize("name", ["philly_cc", "nyc_stuy"])
+@pytest.mark.slow
 def test_bounds_match_the_scene(bundled, name):
     _, city, scene = bundled[name]
     assert city.scene == scene
@@ -86,6 +88,7 @@ def test_bounds_match_the_scene(bundled, name):
     assert 0.2 < city.grid.inside_building.mean() < 0.6  # a dense city, with streets
 
 
+@pytest.mark.slow
 def test_tallest_philadelphia_building_is_the_comcast_technology_center(bundled):
     _, city, _ = bundled["philly_cc"]
     tallest = city.metadata["tallest"]
@@ -98,6 +101,7 @@ def test_tallest_philadelphia_building_is_the_comcast_technology_center(bundled)
     assert not city.is_free(np.r_[xy, 100.0])
 
 
+@pytest.mark.slow
 def test_nyc_stuyvesant_town_heights(bundled):
     _, city, _ = bundled["nyc_stuy"]
     heights = np.array([b.height_m for b in city.buildings])
@@ -107,6 +111,7 @@ def test_nyc_stuyvesant_town_heights(bundled):
     assert city.metadata["heights_tagged"] > 0.8 * len(city.buildings)
 
 
+@pytest.mark.slow
 def test_a_bundled_cache_of_another_version_is_rebuilt_on_load(bundled, monkeypatch):
     import json
 
@@ -125,6 +130,7 @@ def test_a_bundled_cache_of_another_version_is_rebuilt_on_load(bundled, monkeypa
     assert len(reloaded.buildings) == len(city.buildings)
 
 
+@pytest.mark.slow
 def test_a_fetched_cache_of_another_version_is_refused_with_the_fix(bundled, tmp_path):
     import json
 

@@ -71,6 +71,7 @@ def trained(scene):
     return _fit(scene, get_profile("tiny"))
 
 
+@pytest.mark.slow
 def test_training_lowers_loss_and_lifts_psnr(trained):
     nerf, r = trained
     assert r["loss_last"] < 0.5 * r["loss_first"]
@@ -82,6 +83,7 @@ def test_training_lowers_loss_and_lifts_psnr(trained):
         TRAIN_STEPS * nerf.cfg.trainer.rays_per_batch * nerf.members, rel=1e-6)
 
 
+@pytest.mark.slow
 def test_rendered_wall_depth_matches_ground_truth(scene, trained):
     _, world, _, _ = scene
     nerf, _ = trained
@@ -95,6 +97,7 @@ def test_rendered_wall_depth_matches_ground_truth(scene, trained):
     assert out["depth"].shape == (2, 64, 64) and out["rgb"].shape == (2, 64, 64, 3)
 
 
+@pytest.mark.slow
 def test_density_high_inside_box_low_in_open_air(trained):
     nerf, _ = trained
     # the shell of box 0: from 0.5 m outside to 1.5 m inside its roof and west wall (deeper
@@ -117,6 +120,7 @@ def test_density_high_inside_box_low_in_open_air(trained):
 UNSEEN_VIEW = np.array([-70.0, 0.0, 40.0, 180.0, -30.0])  # looks west, where no camera did
 
 
+@pytest.mark.slow
 def test_variances_small_on_trained_surface_large_in_unseen_space(scene, trained):
     nerf, _ = trained
     _, _, poses, _ = scene
@@ -135,6 +139,7 @@ def test_variances_small_on_trained_surface_large_in_unseen_space(scene, trained
             > occupancy_information(seen["opacity"][:, None]))
 
 
+@pytest.mark.slow
 def test_members_differ_where_data_is_thin(scene, trained):
     nerf, _ = trained
     _, _, poses, _ = scene
@@ -150,6 +155,7 @@ def test_members_differ_where_data_is_thin(scene, trained):
     assert not torch.equal(w[0], w[1])
 
 
+@pytest.mark.slow
 def test_transmittance_through_box_and_open_air(trained):
     nerf, _ = trained
     origins = np.array([[-70.0, 0.0, 20.0], [-70.0, 0.0, 55.0], [-70.0, -10.0, 50.0]])
@@ -160,6 +166,7 @@ def test_transmittance_through_box_and_open_air(trained):
     assert np.all(t[:, 1:] > 0.9), t
 
 
+@pytest.mark.slow
 def test_checkpoint_round_trip_and_refuses_other_map(trained, scene, tmp_path):
     nerf, _ = trained
     _, _, poses, _ = scene
@@ -264,6 +271,7 @@ def two_threads():
 
 
 @pytest.mark.parametrize("lazy", [False, True], ids=["dense-adam", "lazy-adam"])
+@pytest.mark.slow
 def test_members_trained_on_two_threads_at_once_give_the_one_thread_model(scene, two_threads,
                                                                          lazy):
     """With two torch threads each member's pass (and, with lazy Adam, its table update)
@@ -292,6 +300,7 @@ def test_members_trained_on_two_threads_at_once_give_the_one_thread_model(scene,
 
 
 @pytest.mark.parametrize("lazy", [False, True], ids=["dense-adam", "lazy-adam"])
+@pytest.mark.slow
 def test_the_torch_path_trains_as_the_cpu_kernels_do(scene, monkeypatch, lazy):
     """What other devices run (the encoding, RowGrads and lazy Adam as torch ops), here
     with the CPU kernels switched off: the same losses to rounding (features differ in
@@ -311,6 +320,7 @@ def test_the_torch_path_trains_as_the_cpu_kernels_do(scene, monkeypatch, lazy):
     assert losses[True][-1] < losses[True][0]
 
 
+@pytest.mark.slow
 def test_a_nan_gradient_is_refused_on_two_threads_too(scene, two_threads):
     nerf = _trained_on_one_image(scene)
     nerf.trainer.members.enabled = True
@@ -325,6 +335,7 @@ def test_cuda_without_gpu_is_a_clear_error():
         NerfEnsemble((np.zeros(3), np.ones(3)), device="cuda")
 
 
+@pytest.mark.slow
 def test_render_batch_shapes(scene, trained):
     nerf, _ = trained
     _, _, poses, _ = scene
@@ -435,6 +446,7 @@ def test_occupancy_refresh_keeps_the_largest_of_a_cells_samples():
     assert torch.equal(grid.ema, expected)
 
 
+@pytest.mark.slow
 def test_lazy_table_adam_trains_to_the_same_bar(scene):
     """The tiny profile with the cpu profiles' optimiser (lazy Adam on the tables)."""
     cfg = get_profile("tiny")
@@ -483,6 +495,7 @@ def test_occupancy_free_points_lie_in_seen_cells_clear_of_surfaces():
     assert int((cells[:, 0] == 2).sum()) >= 200  # half from the floater
 
 
+@pytest.mark.slow
 def test_free_space_loss_clears_floaters_from_seen_space(scene):
     """Training rays cross free space in a few long strata, so the field keeps density
     there that the renderer (1 m pieces through every occupied cell) adds up; points drawn

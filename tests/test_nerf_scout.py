@@ -49,6 +49,7 @@ def trained_belief():
     return city, world, belief
 
 
+@pytest.mark.slow
 def test_visibility_through_the_nerf_agrees_with_ground_truth(trained_belief):
     city, world, belief = trained_belief
     pose = np.array([-75.0, 0.0, 60.0, 0.0, -35.0])  # a view the NeRF was trained on
@@ -60,6 +61,7 @@ def test_visibility_through_the_nerf_agrees_with_ground_truth(trained_belief):
     assert agreement > 0.8, agreement
 
 
+@pytest.mark.slow
 def test_scene_information_larger_facing_unseen_space(trained_belief):
     _, _, belief = trained_belief
     seen = np.array([-75.0, 0.0, 60.0, 0.0, -35.0])  # trained view, facing the boxes
@@ -69,6 +71,7 @@ def test_scene_information_larger_facing_unseen_space(trained_belief):
     assert total[1] > total[0], terms
 
 
+@pytest.mark.slow
 def test_free_space_follows_the_nerf(trained_belief):
     _, _, belief = trained_belief
     on_seen_wall = np.array([[-30.0, 0.0, 20.0]])  # west face of box 0, faced by the cameras
@@ -90,6 +93,7 @@ def nerf_config(tiny_config):
     )
 
 
+@pytest.mark.slow
 def test_tiny_nerf_episode_records_the_nerf(tmp_path, small_city, nerf_config):
     torch.set_num_threads(1)
     summary = run_episode(nerf_config, tmp_path / "run", city=small_city)
@@ -125,6 +129,7 @@ def test_tiny_nerf_episode_records_the_nerf(tmp_path, small_city, nerf_config):
         assert Image.open(tmp_path / "report" / png).size[0] > 300
 
 
+@pytest.mark.slow
 def test_a_nerf_episode_is_the_same_on_one_thread_and_two(tmp_path, small_city, nerf_config):
     """Same seed and config, the same run on one thread and on two (the occupancy refresh
     once depended on the order its threads wrote a cell drawn twice; on two threads the
@@ -160,6 +165,7 @@ def test_unknown_nerf_profile_is_refused(tmp_path, small_city, nerf_config):
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.slow
 def test_offline_variant_starts_from_the_pretraining_flights_nerf(tmp_path, small_city,
                                                                   nerf_config):
     from activescout.report.runs import find_runs, method_label
@@ -194,6 +200,7 @@ def test_pretraining_needs_a_nerf_policy(tiny_config):
         tiny_config.override(policy="gt-mi", pretrain_steps=2)
 
 
+@pytest.mark.slow
 def test_sampled_psnr_estimates_the_whole_image_psnr(trained_belief):
     _, _, belief = trained_belief
     whole = belief.nerf.psnr(4)
@@ -202,6 +209,7 @@ def test_sampled_psnr_estimates_the_whole_image_psnr(trained_belief):
     assert belief.nerf.psnr(4, pixels=1024) == sampled  # the same pixels each time
 
 
+@pytest.mark.slow
 def test_strided_seen_marking_covers_what_every_pixel_marks():
     """Every 4th ray per axis at 320 px, from a random offset per image, then the one-cell
     closure: on a survey's overlapping views (a yaw turn, as every episode starts),
@@ -229,6 +237,7 @@ def test_strided_seen_marking_covers_what_every_pixel_marks():
     assert torch.equal(surface[4], surface[1])  # every surface point is marked
 
 
+@pytest.mark.slow
 def test_run_folder_checkpoint_is_compact_and_renders_the_same(trained_belief, tmp_path):
     _, _, belief = trained_belief
     nerf = belief.nerf
@@ -260,6 +269,7 @@ def test_nan_in_training_stops_the_run_with_its_recording_intact(tmp_path, small
     assert complete and messages
 
 
+@pytest.mark.slow
 def test_recorded_occupancy_is_what_visibility_treats_as_solid(trained_belief):
     _, _, belief = trained_belief
     occupied = belief.snapshot(np.array([-75.0, 0.0, 60.0, 0.0, -35.0]))["occupied_m"]

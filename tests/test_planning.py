@@ -276,6 +276,7 @@ def philly():
     return load_city("philly_cc")
 
 
+@pytest.mark.slow
 def test_trajectories_never_enter_buildings_on_a_bundled_map(philly):
     scene = philly.scene
     rng = np.random.default_rng(88)

@@ -48,6 +48,7 @@ def _recomputed(folder: Path) -> dict[str, float]:
     return tracking_error_summary(errors)
 
 
+@pytest.mark.slow
 def test_table_numbers_equal_those_recomputed_from_the_metrics(sweep, report):
     table = report.table.set_index(["map", "method", "target_policy"])
     assert len(table) == 2
@@ -67,6 +68,7 @@ def test_table_numbers_equal_those_recomputed_from_the_metrics(sweep, report):
     assert written["te_mean_m"].to_numpy() == pytest.approx(report.table["te_mean_m"], rel=1e-5)
 
 
+@pytest.mark.slow
 def test_files_exist_and_plots_are_real_images(report):
     out = report.out_dir
     for name in ("table.md", "table.csv", "table.tex", "runs.csv", "comparison.png"):
@@ -86,6 +88,7 @@ def test_files_exist_and_plots_are_real_images(report):
     assert grey.mean() > 0.01
 
 
+@pytest.mark.slow
 def test_cut_off_run_is_reported_up_to_its_last_complete_step(sweep, tmp_path):
     """A run killed mid-step: no summary, metrics.csv ends in half a row, MCAP cut."""
     crashed = tmp_path / "crashed"
@@ -112,6 +115,7 @@ def test_cut_off_run_is_reported_up_to_its_last_complete_step(sweep, tmp_path):
 
 
 @pytest.mark.parametrize("written", ["nothing", "header"])
+@pytest.mark.slow
 def test_a_run_with_no_complete_step_counts_as_no_seed(sweep, tmp_path, small_city, written):
     """A run before its first step (or in an offline run's pretraining flight): its
     metrics.csv is empty or holds the header only. It is listed, warned about, drawn
@@ -133,6 +137,7 @@ def test_a_run_with_no_complete_step_counts_as_no_seed(sweep, tmp_path, small_ci
     assert any("s2: no complete step yet" in w for w in result.warnings)
 
 
+@pytest.mark.slow
 def test_folder_without_runs_is_a_clear_error(tmp_path):
     with pytest.raises(UserError, match="no runs found"):
         load_runs([tmp_path])
@@ -146,6 +151,7 @@ def test_folder_without_runs_is_a_clear_error(tmp_path):
     assert "error: no runs found" in done.stderr
 
 
+@pytest.mark.slow
 def test_cli_report_prints_the_table_and_compares_with_the_paper(sweep, tmp_path):
     from activescout.cli.main import app
 
@@ -211,6 +217,7 @@ def _archetypes(rrd: Path) -> tuple[set[str], set[str]]:
     return set(schema.archetypes()), set(schema.entity_paths())
 
 
+@pytest.mark.slow
 def test_view_save_writes_an_rrd_rerun_loads_back(sweep, tmp_path, small_city):
     from activescout.report.rerun_view import rerun_binary, save_rrd
 
@@ -242,6 +249,7 @@ def test_view_save_writes_an_rrd_rerun_loads_back(sweep, tmp_path, small_city):
     assert verify.returncode == 0, verify.stderr[-2000:]
 
 
+@pytest.mark.slow
 def test_cli_view_save_on_a_cut_off_run(sweep, tmp_path):
     from activescout.cli.main import app
 
@@ -256,6 +264,7 @@ def test_cli_view_save_on_a_cut_off_run(sweep, tmp_path):
     assert {"rerun.archetypes.EncodedImage", "rerun.archetypes.Transform3D"} <= archetypes
 
 
+@pytest.mark.slow
 def test_live_sink_streams_an_episode_without_changing_it(sweep, tmp_path, small_city, monkeypatch):
     """Wired as the lead will: the runner's recorder wrapped in a TeeRecorder."""
     import rerun as rr

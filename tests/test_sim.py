@@ -126,6 +126,7 @@ def test_target_behind_building_hidden_in_open_detected(world):
         world.set_targets(np.zeros((0, 3)))
 
 
+@pytest.mark.slow
 def test_detection_rate_is_binomial():
     small = World(box_city([WALL]), Intrinsics(64, 64))
     small.set_targets([[20.0, 0.0, 4.0]])
@@ -219,6 +220,7 @@ def test_renders_do_not_depend_on_pyrenders_node_order(philly, monkeypatch):
         assert np.array_equal(depth_reversed, depth_m)
 
 
+@pytest.mark.slow
 def test_bundled_city_visible_from_above_and_street(philly):
     city = philly.city
     above = philly.visible_cells(np.array([300.0, 200.0, 150.0, 0.0, -90.0]))
@@ -253,6 +255,7 @@ def _facing_a_wall(world):
     pytest.skip("no tall building with a free street in front of it")
 
 
+@pytest.mark.slow
 def test_bundled_city_agrees_with_ray_casts(philly):
     rng = np.random.default_rng(6)
     poses = []
@@ -335,6 +338,7 @@ def _python(code: str, **env: str):
                           text=True, timeout=120)
 
 
+@pytest.mark.slow
 def test_headless_platform_is_chosen_before_pyrender():
     done = _python("import activescout.sim.headless as h, os; "
                    "print(h.PLATFORM, os.environ['PYOPENGL_PLATFORM'])")

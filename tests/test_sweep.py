@@ -158,6 +158,7 @@ def test_bad_input_is_one_clear_line_and_writes_nothing(maps_dir, tmp_path, args
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_cli_runs_a_sweep_file_with_set_overrides(maps_dir, one_by_one, tmp_path):
     from activescout.cli.main import app
 
@@ -180,6 +181,7 @@ def test_cli_runs_a_sweep_file_with_set_overrides(maps_dir, one_by_one, tmp_path
 # ---------- executors give the same runs as one by one ----------
 
 
+@pytest.mark.slow
 def test_local_processes_give_the_same_metrics_as_runs_one_by_one(local_sweep, one_by_one):
     assert local_sweep.counts.done == 4 and local_sweep.counts.failed == 0
     assert_same_metrics(local_sweep.summaries, one_by_one)
@@ -190,6 +192,7 @@ def test_local_processes_give_the_same_metrics_as_runs_one_by_one(local_sweep, o
         assert is_complete(local_sweep.out_dir / run.name, run.config_hash)
 
 
+@pytest.mark.slow
 def test_ray_gives_the_same_metrics_as_runs_one_by_one(maps_dir, one_by_one, tmp_path):
     pytest.importorskip("ray")
     from activescout.sweep import RayExecutor
@@ -203,6 +206,7 @@ def test_ray_gives_the_same_metrics_as_runs_one_by_one(maps_dir, one_by_one, tmp
     assert_same_metrics(result.summaries, one_by_one)
 
 
+@pytest.mark.slow
 def test_report_is_made_on_the_sweep(local_sweep):
     if report_function() is None:
         pytest.skip("activescout.report is not built yet")
@@ -214,6 +218,7 @@ def test_report_is_made_on_the_sweep(local_sweep):
 # ---------- resume ----------
 
 
+@pytest.mark.slow
 def test_interrupted_sweep_resumes_with_only_the_missing_runs(maps_dir, one_by_one, tmp_path):
     """Ctrl-C a real `activescout sweep` after its first run, then rerun it."""
     out = tmp_path / "cut"
@@ -308,6 +313,7 @@ def test_a_folder_of_another_config_or_a_cut_run_is_replaced_not_mixed(maps_dir,
 # ---------- failures ----------
 
 
+@pytest.mark.slow
 def test_a_failing_run_is_recorded_and_the_others_finish(maps_dir, one_by_one, tmp_path):
     out = tmp_path / "failing"
     result = sweep_and_close(LocalExecutor(workers=2, runner=failing_for_seed_4), PAIR, out)
@@ -325,6 +331,7 @@ def test_a_failing_run_is_recorded_and_the_others_finish(maps_dir, one_by_one, t
     assert [r["status"] for r in manifest["runs"].values()] == ["complete", "failed"]
 
 
+@pytest.mark.slow
 def test_a_worker_that_dies_hard_is_recorded_failed_and_the_pool_recovers(maps_dir, tmp_path):
     out = tmp_path / "dying"
     result = sweep_and_close(LocalExecutor(workers=1, runner=dying_for_seed_3), PAIR, out)
