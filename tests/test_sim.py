@@ -149,6 +149,7 @@ def test_target_behind_building_hidden_in_open_detected(pixel_world):
         world.set_targets(np.zeros((0, 3)))
 
 
+@pytest.mark.slow
 def test_detection_rate_is_binomial():
     small = World(box_city([WALL]), Intrinsics(64, 64), detect_rule="pixels")
     small.set_targets([[20.0, 0.0, 4.0]])
@@ -262,6 +263,7 @@ def test_renders_do_not_depend_on_pyrenders_node_order(philly, monkeypatch):
         assert np.array_equal(depth_reversed, depth_m)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", VISIBILITY_METHODS)
 def test_bundled_city_visible_from_above_and_street(philly, method):
     city = philly.city
@@ -297,6 +299,7 @@ def _facing_a_wall(world):
     pytest.skip("no tall building with a free street in front of it")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", VISIBILITY_METHODS)
 def test_bundled_city_agrees_with_ray_casts(philly, method):
     rng = np.random.default_rng(6)
@@ -345,8 +348,8 @@ def test_render_cli_writes_rgb_and_depth(tmp_path, monkeypatch):
     from PIL import Image
     from typer.testing import CliRunner
 
+    from activescout.cli.main import app
     from activescout.maps import save_city
-    from cli.main import app
 
     save_city(box_city([WALL, TOWER], name="clibox"), tmp_path / "maps" / "clibox")
     monkeypatch.setenv("ACTIVESCOUT_MAPS_DIR", str(tmp_path / "maps"))
@@ -380,6 +383,7 @@ def _python(code: str, **env: str):
                           text=True, timeout=120)
 
 
+@pytest.mark.slow
 def test_headless_platform_is_chosen_before_pyrender():
     done = _python("import activescout.sim.headless as h, os; "
                    "print(h.PLATFORM, os.environ['PYOPENGL_PLATFORM'])")

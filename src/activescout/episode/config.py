@@ -194,6 +194,7 @@ class EpisodeConfig:
             f"unknown device {self.device!r}; use auto, cpu or cuda",
         )
         _require(self.lambda_ >= 0, f"--lambda must be non-negative, got {self.lambda_}")
+        _require(self.seed >= 0, f"--seed must be a non-negative integer, got {self.seed}")
 
     @property
     def uses_nerf(self) -> bool:
