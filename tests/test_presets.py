@@ -83,7 +83,7 @@ def test_episodes_run_under_the_reference_preset_and_with_a_random_scout(
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "cli.main", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "activescout.cli.main", *args], capture_output=True,
                           text=True, cwd=Path(__file__).parents[1])
 
 
