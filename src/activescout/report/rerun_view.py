@@ -197,9 +197,23 @@ def blueprint(image_topics: list[str], run: Run | None = None):
     top = rrb.Horizontal(rrb.Vertical(*images), scene, column_shares=[1, 2]) if images else scene
     return rrb.Blueprint(
         rrb.Vertical(top, plot, row_shares=[3, 1]),
-        rrb.TimePanel(timeline=TIMELINE, play_state="following"),
+        time_panel(),
         collapse_panels=False,
     )
+
+
+def time_panel():
+    """The time panel on the control-step timeline, following the newest data where the
+    SDK's blueprint can say so (``TimePanel(play_state=...)``; later SDKs moved the play
+    state out of the blueprint, and their viewers follow a live stream by default)."""
+    import inspect
+
+    import rerun.blueprint as rrb
+
+    options = {"timeline": TIMELINE}
+    if "play_state" in inspect.signature(rrb.TimePanel).parameters:
+        options["play_state"] = "following"
+    return rrb.TimePanel(**options)
 
 
 def _cloud_styles(run: Run | None) -> dict:
