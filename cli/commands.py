@@ -11,6 +11,7 @@ MODULES = [
     "cli.fetch_map",
     "cli.run",
     "cli.report",
+    "cli.recover",
     "cli.sweep",
     "cli.render",
     "cli.nerf_fit",

@@ -30,9 +30,12 @@ def report(
 ) -> None:
     """Table II (mean ± std over seeds per map, method, target policy) and the figures."""
     from activescout.report.build import write_report
+    from activescout.report.runs import find_runs
 
     console = Console()
     err = Console(stderr=True)
+    for folder in find_runs(run_dirs):
+        recover_cut_logs(folder, err)
     result = write_report(
         run_dirs, out, compare_paper=compare_paper, plots_per_run=plots, jobs=jobs
     )
@@ -59,11 +62,30 @@ def view(
     filters, the tracking-error plot."""
     from activescout.report.rerun_view import open_in_viewer, save_rrd
 
+    if run_dir.is_dir():  # a missing folder: save_rrd says so
+        recover_cut_logs(run_dir, Console(stderr=True))
     if save:
         path = save_rrd(run_dir, save)
         typer.echo(str(path))
         return
     open_in_viewer(run_dir, web=web, web_port=port)
+
+
+def recover_cut_logs(run_dir: Path, err: Console) -> None:
+    """Rebuild the logs a hard kill cut off (``activescout recover``), one line each; a
+    log that cannot be rebuilt is a warning: the tables and Rerun's streaming import
+    still read it up to the cut."""
+    from activescout.errors import UserError
+    from activescout.recording.recover import cut_logs, recover_log
+
+    for log in cut_logs(run_dir):
+        try:
+            recovery = recover_log(log)
+        except UserError as exc:
+            err.print(f"[yellow]warning:[/] {exc}", highlight=False, soft_wrap=True)
+            continue
+        if recovery is not None:
+            err.print(recovery.describe(), highlight=False, soft_wrap=True)
 
 
 def register(app: typer.Typer) -> None:

@@ -252,8 +252,26 @@ def test_cli_view_save_on_a_cut_off_run(sweep, tmp_path):
     out = tmp_path / "cut.rrd"
     result = CliRunner().invoke(app, ["view", str(crashed), "--save", str(out)])
     assert result.exit_code == 0, result.output
+    # the cut-off log is rebuilt first (one line), its original kept
+    assert "episode.mcap: recovered" in result.output and "control steps" in result.output
+    assert (crashed / "episode.mcap.partial").read_bytes() == mcap[: len(mcap) // 2]
     archetypes, _ = _archetypes(out)
     assert {"rerun.archetypes.EncodedImage", "rerun.archetypes.Transform3D"} <= archetypes
+
+
+def test_cli_report_recovers_a_cut_off_log(sweep, tmp_path):
+    from cli.main import app
+
+    crashed = tmp_path / "runs" / "crashed"
+    shutil.copytree(sweep / "gt-mi" / "s2", crashed)
+    mcap = (crashed / "episode.mcap").read_bytes()
+    (crashed / "episode.mcap").write_bytes(mcap[: len(mcap) * 3 // 4])
+    result = CliRunner().invoke(
+        app, ["report", str(tmp_path / "runs"), "--out", str(tmp_path / "out"), "--no-plots"]
+    )
+    assert result.exit_code == 0, result.output
+    assert "crashed/episode.mcap: recovered" in result.output
+    assert (crashed / "episode.mcap.partial").exists()
 
 
 def test_live_sink_streams_an_episode_without_changing_it(sweep, tmp_path, small_city, monkeypatch):
@@ -292,3 +310,50 @@ def test_live_sink_streams_an_episode_without_changing_it(sweep, tmp_path, small
     ):
         assert f"rerun.archetypes.{name}" in archetypes, name
     assert {"/scout/camera/rgb", "/tracking/filters", "/planner/candidates"} <= entities
+
+
+def _listening(port: int) -> bool:
+    import socket
+
+    with socket.socket() as s:
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+# the server's own .rrd ends without Rerun's footer when it is stopped; it reads whole
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")
+def test_run_live_streams_to_a_viewer_server(tmp_path, small_city):
+    """`run --live --live-address`: the episode reaches a real Rerun server over gRPC (a
+    headless `rerun --save` on loopback, standing in for a viewer)."""
+    import signal
+    import socket
+    import time
+
+    from activescout.episode.runner import run_episode
+    from activescout.report.rerun_view import rerun_binary
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    received = tmp_path / "received.rrd"
+    server = subprocess.Popen(
+        [rerun_binary(), "--bind", "127.0.0.1", "--port", str(port), "--save", str(received)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+    )
+    try:
+        deadline = time.monotonic() + 30
+        while not _listening(port):
+            assert server.poll() is None, server.stderr.read().decode()[-2000:]
+            assert time.monotonic() < deadline, "the rerun server did not start"
+            time.sleep(0.1)
+        config = tiny_episode(policy="gt-mi", seed=1, **SHORT_EPISODE)
+        summary = run_episode(config, tmp_path / "run", city=small_city, live=True,
+                              live_address=f"rerun+http://127.0.0.1:{port}/proxy")
+    finally:
+        server.send_signal(signal.SIGINT)  # Ctrl-C: the server writes what it has, ends
+        server.wait(timeout=30)
+        server.stderr.close()
+    assert summary["status"] == "complete" and summary["warnings"] == []
+    archetypes, entities = _archetypes(received)
+    for name in ("Image", "DepthImage", "Points3D", "Transform3D", "Mesh3D", "Scalars"):
+        assert f"rerun.archetypes.{name}" in archetypes, name
+    assert {"/scout/camera/rgb", "/tracking/filters", "/world/city"} <= entities

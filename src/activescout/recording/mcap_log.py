@@ -5,12 +5,18 @@ channel with no plug-in. Time is simulated time: control step ``t`` is logged at
 ``t * STEP_NS``, so two runs with one seed write identical messages.
 
 The file is written as it goes: :meth:`EpisodeLog.end_step` closes the current chunk
-and flushes it, so a crash loses at most the step in progress and every earlier step
-stays readable (``mcap`` readers, Rerun and Foxglove read a file without its summary).
+and flushes it, so one chunk holds one control step (with the planning step that began
+there) and a crash loses at most the step in progress. A hard kill (SIGKILL, power loss)
+leaves the file without its summary and footer: streaming readers (:func:`read_log`,
+Rerun's importer with recovery) still read it, the mcap library's default reader does
+not until :mod:`activescout.recording.recover` rebuilds it. While a run writes its log
+it holds an exclusive ``flock`` on the file (released by the kernel when the process
+dies, however it dies), so recovery can tell a killed run from one still running.
 """
 
 from __future__ import annotations
 
+import contextlib
 import io
 from pathlib import Path
 
@@ -40,7 +46,43 @@ GL_TO_OPTICAL = np.diag([1.0, -1.0, -1.0, 1.0])
 DEPTH_QUANTUM_M = 0.01  # depth is stored to the centimetre: finer than the depth buffer
 # resolution at city ranges, and it lets zstd compress the float image several-fold.
 
+# end_step closes every chunk; this size only splits a single step larger than it (NeRF
+# renders and point clouds on top of a full-size camera stay well below).
+CHUNK_LIMIT_BYTES = 64 << 20
+
 _F32 = PackedElementField.FLOAT32
+
+
+def open_writer(file) -> Writer:
+    """The MCAP writer of every episode log (and of a recovered one): zstd chunks."""
+    return Writer(file, compression=CompressionType.ZSTD, chunk_size=CHUNK_LIMIT_BYTES)
+
+
+def lock_for_writing(file) -> None:
+    """Mark ``file`` as being written by this process (see :func:`is_being_written`)."""
+    try:
+        import fcntl
+    except ImportError:  # no flock here: recovery takes every log without a footer as cut
+        return
+    with contextlib.suppress(OSError):  # a file system without locks never stops a run
+        fcntl.flock(file.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+
+
+def is_being_written(path: Path) -> bool:
+    """True while a live process holds the log's write lock (:func:`lock_for_writing`)."""
+    try:
+        import fcntl
+    except ImportError:
+        return False
+    with open(path, "rb") as f:
+        try:
+            fcntl.flock(f.fileno(), fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return True
+        except OSError:
+            return False
+        fcntl.flock(f.fileno(), fcntl.LOCK_UN)
+    return False
 
 
 class EpisodeLog:
@@ -48,8 +90,11 @@ class EpisodeLog:
 
     def __init__(self, path: Path, intrinsics: Intrinsics) -> None:
         self._file = open(path, "wb")  # noqa: SIM115 - closed in close()
-        self._writer = Writer(self._file, compression=CompressionType.ZSTD, chunk_size=4 << 20)
+        lock_for_writing(self._file)
+        self._writer = open_writer(self._file)
         self._writer.start(profile="", library="activescout")
+        self._file.flush()  # the magic and header on disk: a log killed before its first
+        # step is an empty log, not an empty file
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
         self.intrinsics = intrinsics

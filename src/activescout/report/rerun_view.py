@@ -204,8 +204,8 @@ def blueprint(image_topics: list[str], run: Run | None = None):
 
 def time_panel():
     """The time panel on the control-step timeline, following the newest data where the
-    SDK's blueprint can say so (``TimePanel(play_state=...)``; later SDKs moved the play
-    state out of the blueprint, and their viewers follow a live stream by default)."""
+    SDK's blueprint can say so: ``TimePanel(play_state=...)`` up to rerun-sdk 0.44; from
+    0.45 the play state belongs to the viewer (its control API), not to the blueprint."""
     import inspect
 
     import rerun.blueprint as rrb
