@@ -59,7 +59,8 @@ def view(
     port: int = typer.Option(9090, help="Web viewer port (with --web)."),
 ) -> None:
     """Open a run in the Rerun viewer: camera, depth, 3-D scene with the city mesh and the
-    filters, the tracking-error plot."""
+    filters, the tracking-error plot. A log cut off by a hard kill is rebuilt first (as
+    `activescout recover` does)."""
     from activescout.report.rerun_view import open_in_viewer, save_rrd
 
     if run_dir.is_dir():  # a missing folder: save_rrd says so

@@ -70,6 +70,22 @@ def test_log_cut_off_mid_run_keeps_every_completed_step(tmp_path):
     assert [t for t, *_ in got].count("/scout/camera/rgb") == 3
 
 
+def test_each_control_step_is_one_chunk_flushed_at_its_end(tmp_path):
+    """What a hard kill can lose is the step in progress: step ``t`` is on disk, whole, in
+    a chunk of its own once ``end_step`` returns."""
+    path = tmp_path / "episode.mcap"
+    log = write_steps(path, 3, close=False)
+    on_disk = path.stat().st_size
+    log.close()
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary.statistics.chunk_count == 3
+    assert [(c.message_start_time, c.message_end_time) for c in summary.chunk_indexes] == [
+        (t * 1_000_000_000, t * 1_000_000_000) for t in range(3)
+    ]
+    assert max(c.chunk_start_offset + c.chunk_length for c in summary.chunk_indexes) <= on_disk
+
+
 def test_tracking_error_summary_definitions():
     errors = np.array([[10.0, 100.0], [20.0, 300.0], [0.0, 200.0]])
     s = tracking_error_summary(errors)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import struct
 from dataclasses import dataclass
 from pathlib import Path
@@ -95,7 +96,7 @@ def recover_run(run_dir: Path) -> list[Recovery]:
         raise UserError(f"run folder {run_dir} does not exist; give a folder made by "
                         f"`activescout run`")
     logs = sorted(run_dir.glob("*.mcap"))
-    if not (run_dir / rf.LOG).is_file() and not logs:
+    if not logs:
         raise UserError(f"{run_dir} has no {rf.LOG}; give a run folder made by `activescout run`")
     return [r for r in (recover_log(p) for p in logs) if r is not None]
 
@@ -116,8 +117,8 @@ def recover_log(path: Path) -> Recovery | None:
     work = path.with_name(path.name + WORK_SUFFIX)
     try:
         counts = _rewrite(path, work)
-        os.replace(path, original)
-        os.replace(work, path)
+        _keep(path, original)
+        os.replace(work, path)  # atomic: the log is the cut file or the rebuilt one
     except OSError as exc:
         raise UserError(f"cannot rebuild {path}: {exc.strerror or exc}; check the folder "
                         f"is writable") from exc
@@ -125,6 +126,15 @@ def recover_log(path: Path) -> Recovery | None:
         with contextlib.suppress(FileNotFoundError):
             work.unlink()
     return Recovery(log=path, original=original, **counts)
+
+
+def _keep(path: Path, original: Path) -> None:
+    """A second name for the cut-off file (a hard link; a copy where links fail), so that
+    ``path`` exists at every moment of the recovery."""
+    try:
+        os.link(path, original)
+    except OSError:
+        shutil.copy2(path, original)
 
 
 def _check_recoverable(path: Path) -> None:
