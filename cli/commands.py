@@ -11,6 +11,7 @@ MODULES = [
     "activescout.cli.fetch_map",
     "activescout.cli.run",
     "activescout.cli.report",
+    "activescout.cli.recover",
     "activescout.cli.sweep",
     "activescout.cli.render",
     "activescout.cli.nerf_fit",
