@@ -1,7 +1,7 @@
 """Screenshot of a run in the Rerun web viewer (docs/rerun_view.png), headless.
 
 The native viewer needs a GPU-capable GL; the web viewer runs in headless chromium with
-the WebGL renderer (DESIGN.md "Measured"). Needs Debian's ``chromium`` and the
+the WebGL renderer (docs/design.md, "Viewing a run"). Needs Debian's ``chromium`` and the
 ``playwright`` Python package (not a project dependency: a documentation tool).
 
     python docs/rerun_screenshot.py RUN_DIR [--out docs/rerun_view.png] [--wait-s 45]

@@ -1,4 +1,4 @@
-"""Scene predictive information from an ensemble's renders (DESIGN.md "Information measures").
+"""Scene predictive information from an ensemble's renders (docs/design.md, "Scene information").
 
 Each member k renders, per pixel, a mean ``mu_k`` and a variance ``s2_k`` (the variance
 of the volume-rendering integral) for colour and for depth, and an accumulated opacity

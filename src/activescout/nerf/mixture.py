@@ -1,4 +1,4 @@
-"""The ensemble as a predictive distribution (DESIGN.md "Information measures").
+"""The ensemble as a predictive distribution (docs/design.md, "Ensemble mixture").
 
 Member k predicts, per pixel, a mean ``mu_k`` and a variance ``s2_k``. The ensemble
 predictive is taken as Gaussian with the mixture moments: mean ``mean_k mu_k`` and

@@ -6,7 +6,7 @@ intervals of metric length ``delta_i``; the weight of interval i is
 A ray either stops in interval i (probability ``w_i``) or leaves the box into the sky
 (probability ``1 - opacity``), where its colour is the learned background and its depth
 is :data:`activescout.camera.SKY_DEPTH_M` (0). Rendered colour and depth are the means
-of that distribution and the variances (DESIGN.md "Information measures"; the paper's
+of that distribution and the variances (docs/design.md, "Rendered moments"; the paper's
 ``var(y) = int p sigma (c - y)^2``) are its variances, so a sky pixel the model is
 sure of has depth 0 and variance 0.
 """

@@ -44,7 +44,7 @@ def detection_information(weights: np.ndarray, visibility: np.ndarray, detect_pr
 
     With ``q_c = p_d v_c + p_f (1 - v_c)`` the probability of a detection when the
     target is in cell c, the exact information of a binary observation is
-    ``I = h(sum_c w_c q_c) - sum_c w_c h(q_c)`` (DESIGN.md, "Information measures").
+    ``I = h(sum_c w_c q_c) - sum_c w_c h(q_c)`` (docs/design.md, "Detection information").
     """
     weights, visibility = _check(weights, visibility)
     _check_prob(detect_prob, "detect_prob")

@@ -1,4 +1,4 @@
-"""Tracking error: the paper's figure of merit (DESIGN.md "Tracking error")."""
+"""Tracking error: the paper's figure of merit (docs/design.md, "Tracking error")."""
 
 from __future__ import annotations
 

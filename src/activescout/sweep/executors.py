@@ -5,7 +5,7 @@ summaries; ``slots`` says how many it runs at once (the sweep keeps that many in
 flight, so "running" is exact and Ctrl-C has nothing queued to drain). ``interrupt``
 asks the running jobs to stop (each records ``interrupted``); ``close`` frees it.
 
-- `LocalExecutor`: worker processes on this machine (spawned, so each has its own
+- `LocalExecutor`: worker processes on the local host (spawned, so each has its own
   renderer and torch), each capped at cores / workers threads.
 - `RayExecutor`: Ray tasks on a local instance or an existing cluster (optional extra).
 - `InlineExecutor`: in the calling process, one at a time (debugging, tests).
