@@ -3,6 +3,7 @@
 
     python bench/bench_nerf.py                      # both parts, CPU, cpu-fast profile
     python bench/bench_nerf.py --part throughput --throughput-steps 20
+    python bench/bench_nerf.py --part throughput --precision fp32   # rows but one in fp32
     python bench/bench_nerf.py --part quality --phase-seconds 30 --profile cpu-fast
     python bench/bench_nerf.py --part quality --profile cpu-fine --psnr-pixels 1024
     python bench/bench_nerf.py --part quality --psnr-pixels 1024 --free-space-weight 0
@@ -14,9 +15,11 @@
 Throughput: the same survey images, sampler, renderer, loss and MLP (2 x 128) for each
 encoding; the baseline is a pure-torch hash grid (a Python loop over 16 levels and 8
 corners, fp32, the default Adam), the others use fused gathers (on CPU the planes' own
-kernels, nerf/kernels.py), bf16 autocast of the MLP and lazy Adam on the touched table
-rows (the cpu profiles) or fused Adam over every entry (for the ratio), at cpu-fast's
-1024 rays per member and step. The last row ("ceiling") is
+kernels, nerf/kernels.py), the MLP in the precision ``--precision`` resolves to (auto:
+what this machine runs fastest, nerf/precision.py; the header says what it picked and
+why) and lazy Adam on the touched table rows (the cpu profiles) or fused Adam over
+every entry (for the ratio), at cpu-fast's 1024 rays per member and step. cpu-fast runs
+in both precisions side by side, the one auto picks marked. The last row ("ceiling") is
 cpu-fast with tables small enough to stay in cache: the cost of everything but the
 encoding's tables, so its ratio bounds what any encoding can reach with this pipeline.
 With 2 or more threads the bench runs the members' passes side by side
@@ -43,7 +46,8 @@ import torch
 
 from activescout.camera import Intrinsics
 from activescout.episode.survey import free_position_near, survey_poses
-from activescout.nerf import NerfEnsemble, city_scene_box, get_profile
+from activescout.nerf import NerfEnsemble, city_scene_box, get_profile, precision
+from activescout.nerf.config import with_precision
 
 
 def survey(city, rng: np.random.Generator, n: int = 30) -> np.ndarray:
@@ -73,7 +77,8 @@ def capture(world, poses: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, np.n
 
 
 def throughput(city, images, device: str, steps: int, rounds: int, seed: int,
-               rays: int, free_space_weight: float | None = None) -> None:
+               rays: int, free_space_weight: float | None = None,
+               precision_setting: str = "auto") -> None:
     print(f"\n== training throughput ({len(images)} images, {rays} rays per member and step, "
           f"best of {rounds} rounds of "
           f"{steps} steps, rounds interleaved across variants; "
@@ -83,7 +88,17 @@ def throughput(city, images, device: str, steps: int, rounds: int, seed: int,
         return dataclasses.replace(cfg, trainer=dataclasses.replace(cfg.trainer,
                                                                     rays_per_batch=rays))
 
-    base, fine = with_rays(get_profile("cpu-fast")), with_rays(get_profile("cpu-fine"))
+    chosen = precision.choose(precision_setting, device)
+    auto = precision.choose("auto", device)["precision"]
+    print(f"precision {chosen['precision']} ({precision_setting}, chosen by "
+          f"{chosen['chosen_by']}); auto picks {auto}; CPU {precision.cpu_info()['model']}, "
+          f"flags {' '.join(precision.cpu_info()['flags'])}")
+    if device == "cpu":
+        print(f"MLP micro-benchmark (nerf/precision.py, {precision.BENCH_POINTS} points, one "
+              f"thread's CPU time): fp32 {precision.mlp_step_ms(False):.1f} ms, bf16 "
+              f"{precision.mlp_step_ms(True):.1f} ms per forward + backward")
+    base, fine = (with_precision(with_rays(get_profile(name)), chosen["precision"])
+                  for name in ("cpu-fast", "cpu-fine"))
     tc = base.trainer
     print(f"every variant: free-space loss weight {tc.free_space_weight}"
           + (f", {tc.free_space_points} points per member and step (in ms/step, not counted"
@@ -96,7 +111,8 @@ def throughput(city, images, device: str, steps: int, rounds: int, seed: int,
         "fused hash, bf16, fused Adam": dataclasses.replace(
             base, encoding=dataclasses.replace(base.encoding, kind="hash"),
             trainer=dataclasses.replace(base.trainer, lazy_tables=False)),
-        "planes (cpu-fast)": base,
+        **{f"planes (cpu-fast), {p}" + (" (auto)" if p == auto else ""):
+           with_precision(base, p) for p in ("fp32", "bf16")},
         "planes (cpu-fast), members in turn": base,
         "planes (cpu-fast), dense fused Adam": dataclasses.replace(
             base, trainer=dataclasses.replace(base.trainer, lazy_tables=False)),
@@ -242,8 +258,10 @@ def with_free_space_weight(cfg, weight: float | None):
 
 def quality(city, world, rng, args) -> None:
     cfg = with_free_space_weight(get_profile(args.profile), args.free_space_weight)
+    cfg = with_precision(cfg, precision.resolve(args.precision, args.device))
     clock = CLOCKS[args.clock]
     print(f"\n== quality: {city.name} survey, profile {cfg.name}, device {args.device}, "
+          f"MLP {'bf16' if cfg.trainer.bf16 else 'fp32'}, "
           f"budget per phase {args.phase_seconds:.0f} s ({args.clock} clock) or "
           f"{args.phase_steps} steps; free-space loss weight "
           f"{cfg.trainer.free_space_weight} ==")
@@ -318,6 +336,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--free-space-weight", type=float, default=None,
                     help="override the profiles' free-space loss weight (0: off; every "
                          "variant of the throughput part gets the same)")
+    ap.add_argument("--precision", choices=precision.PRECISIONS, default="auto",
+                    help="the MLP's dtype in every throughput row but the baseline (fp32) and "
+                         "the two cpu-fast rows of each precision), and of the quality part")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     threads = args.threads or len(os.sched_getaffinity(0))
@@ -336,7 +357,7 @@ def main(argv: list[str] | None = None) -> None:
         images = capture(world, survey(city, np.random.default_rng(args.seed)))
         print(f"captured {len(images)} survey images in {time.perf_counter() - t0:.1f} s")
         throughput(city, images, args.device, args.throughput_steps, args.rounds, args.seed,
-                   args.throughput_rays, args.free_space_weight)
+                   args.throughput_rays, args.free_space_weight, args.precision)
     if args.part in ("all", "kernels"):
         kernels_part(city, capture(world, survey(city, np.random.default_rng(args.seed))),
                      args.rounds)

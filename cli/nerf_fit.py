@@ -20,6 +20,8 @@ def nerf_fit(
     profile: str = typer.Option("cpu-fast", "--profile", help="cpu-fast, cpu-fine, paper or tiny."),
     out: Path = typer.Option(Path("runs/nerf-fit"), "--out", help="Folder for PNGs + model."),
     device: str = typer.Option("cpu", "--device", help="cpu or cuda."),
+    precision: str = typer.Option("auto", "--precision",
+                                  help="The MLP's dtype: auto (this machine's best), fp32, bf16."),
     held_out: int = typer.Option(4, "--held-out", min=1, help="Held-out views to score."),
     seed: int = typer.Option(0, "--seed"),
     threads: int = typer.Option(0, "--threads", min=0, help="Torch threads (0: all cores)."),
@@ -32,10 +34,13 @@ def nerf_fit(
     from activescout.episode.survey import free_position_near, survey_poses
     from activescout.maps import load_city
     from activescout.nerf import NerfEnsemble, city_scene_box, get_profile, resolve_device
+    from activescout.nerf.config import with_precision
+    from activescout.nerf.precision import describe, machine_record
     from activescout.nerf.viz import side_by_side
 
-    cfg = get_profile(profile)
     resolve_device(device)  # fail before the slow parts
+    machine = machine_record(precision, device)
+    cfg = with_precision(get_profile(profile), machine["precision"])
     torch.set_num_threads(threads or len(os.sched_getaffinity(0)))
     steps = cfg.steps_per_phase if steps is None else steps
     try:
@@ -57,6 +62,7 @@ def nerf_fit(
     nerf = NerfEnsemble(city_scene_box(city), cfg, device=device, seed=seed, map_name=city.name)
     typer.echo(f"{city.name}: {images} survey images at {cfg.image_px} px, {steps} steps, "
                f"profile {cfg.name}, device {device}")
+    typer.echo(describe(machine))
     for pose in train_poses:
         rgb, depth = world.render(pose)
         nerf.observe(rgb, depth, pose)

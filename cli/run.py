@@ -66,6 +66,9 @@ def run(
     ),
     nerf_profile: str = typer.Option(None, help="NeRF profile: cpu-fast, cpu-fine, paper or tiny."),
     device: str = typer.Option(None, help="Where the NeRF trains: auto, cpu or cuda."),
+    precision: str = typer.Option(
+        None, help="The NeRF MLP's dtype: auto (what this machine runs fastest), fp32 or bf16."
+    ),
     force: bool = typer.Option(False, help="Replace an existing run folder."),
     live: bool = typer.Option(False, help="Also stream the run to a Rerun viewer."),
     live_address: str = typer.Option(
@@ -96,6 +99,7 @@ def run(
         pretrain_nerf_steps=pretrain_nerf_steps,
         nerf_profile=nerf_profile,
         device=device,
+        precision=precision,
     )
     config = EpisodeConfig().override(**values).override(**flags)
     folder = run_dir or default_run_dir(

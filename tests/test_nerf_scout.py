@@ -109,6 +109,11 @@ def test_tiny_nerf_episode_records_the_nerf(tmp_path, small_city, nerf_config):
     recorded = json.loads((tmp_path / "run" / "config.json").read_text())
     assert recorded["config"]["nerf_steps"] == 30
     assert recorded["nerf"]["name"] == nerf_config.nerf_profile  # the profile as trained
+    # the precision it trained in (auto resolved), why, and the CPU
+    machine = recorded["machine"]
+    assert recorded["config"]["precision"] == machine["precision"] in ("fp32", "bf16")
+    assert recorded["nerf"]["trainer"]["bf16"] == (machine["precision"] == "bf16")
+    assert machine["setting"] == "auto" and machine["cpu"]["model"]
     from activescout.sweep import is_complete
     from activescout.sweep.grid import make_run
 
@@ -125,7 +130,9 @@ def test_tiny_nerf_episode_records_the_nerf(tmp_path, small_city, nerf_config):
         assert Image.open(tmp_path / "report" / png).size[0] > 300
 
 
-def test_a_nerf_episode_is_the_same_on_one_thread_and_two(tmp_path, small_city, nerf_config):
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_a_nerf_episode_is_the_same_on_one_thread_and_two(tmp_path, small_city, nerf_config,
+                                                          precision):
     """Same seed and config, the same run on one thread and on two (the occupancy refresh
     once depended on the order its threads wrote a cell drawn twice; on two threads the
     members train side by side, one thread each, so oneDNN's bf16 weight gradient, whose
@@ -136,7 +143,8 @@ def test_a_nerf_episode_is_the_same_on_one_thread_and_two(tmp_path, small_city, 
         for threads in (1, 2):
             torch.set_num_threads(threads)
             run = tmp_path / f"threads{threads}"
-            run_episode(nerf_config.override(planning_steps=1), run, city=small_city)
+            run_episode(nerf_config.override(planning_steps=1, precision=precision), run,
+                        city=small_city)
             # every column but the timings
             tables.append([pd.read_csv(run / name).filter(regex=r"^(?!time_|belief_.*_s$)")
                            for name in ("metrics.csv", "planning.csv")])

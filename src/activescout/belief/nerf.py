@@ -210,13 +210,16 @@ class NerfBelief(SceneBelief):
 
 
 def nerf_belief_for(config, city) -> NerfBelief:
-    """The NeRF belief an episode config asks for (profile, steps, device, seed)."""
+    """The NeRF belief an episode config asks for (profile, precision, steps, device,
+    seed)."""
     from activescout.nerf import city_scene_box, get_profile
+    from activescout.nerf.config import with_precision
+    from activescout.nerf.precision import resolve
 
-    profile = get_profile(config.nerf_profile)
     device = config.device
     if device == "auto":
         device = "cuda" if torch.cuda.is_available() else "cpu"
+    profile = with_precision(get_profile(config.nerf_profile), resolve(config.precision, device))
     nerf = NerfEnsemble(
         city_scene_box(city), profile, device=device, seed=config.seed, map_name=city.name
     )

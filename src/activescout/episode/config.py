@@ -61,6 +61,7 @@ class EpisodeConfig:
     pretrain_steps: int = 0
     pretrain_nerf_steps: int = 0  # training steps per phase of that flight; 0 = profile's
     device: str = "auto"  # auto, cpu or cuda
+    precision: str = "auto"  # the NeRF MLP's: auto (per machine), fp32, bf16; nerf/precision.py
     scoring_px: int = 8  # of the ensemble renders that score candidates (bench_scene_scoring)
     nerf_render_px: int = 80  # resolution of the NeRF view recorded at each planning step
     # recording
@@ -124,6 +125,8 @@ class EpisodeConfig:
             f"unknown device {self.device!r}; use auto, cpu or cuda",
         )
         _require(self.lambda_ >= 0, f"--lambda must be non-negative, got {self.lambda_}")
+        _require(self.precision in ("auto", "fp32", "bf16"),  # nerf.precision.PRECISIONS
+                 f"unknown precision {self.precision!r}; choose auto, fp32 or bf16")
 
     @property
     def uses_nerf(self) -> bool:
@@ -138,27 +141,32 @@ class EpisodeConfig:
         return self.survey_images + self.planning_steps * self.control_steps
 
     def resolved(self) -> EpisodeConfig:
-        """This config with "the profile's" (0) NeRF steps spelled out: what a run records
-        in config.json and what a sweep hashes, so that a profile change is a new run."""
+        """This config with "the profile's" (0) NeRF steps and the "auto" precision spelled
+        out: what a run records in config.json and what a sweep hashes, so that a profile
+        change, or a machine that trains in another precision, is a new run."""
         if not self.uses_nerf:
             return self
         from activescout.nerf.config import get_profile
+        from activescout.nerf.precision import resolve
 
         steps = get_profile(self.nerf_profile).steps_per_phase
         pretrain_steps = (self.pretrain_nerf_steps or steps) if self.pretrain_steps else None
         return self.override(nerf_steps=self.nerf_steps or steps,
-                             pretrain_nerf_steps=pretrain_steps)
+                             pretrain_nerf_steps=pretrain_steps,
+                             precision=resolve(self.precision, self.device))
 
     def identity(self) -> dict:
         """What makes two runs the same run, as the run's config.json holds it: the
         resolved config, and for a NeRF scout the contents of its profile under ``"nerf"``
         (a profile edited in code is a new run, never a reuse of folders trained with the
         old one)."""
-        identity = {"config": self.resolved().to_dict()}
+        resolved = self.resolved()
+        identity = {"config": resolved.to_dict()}
         if self.uses_nerf:
-            from activescout.nerf.config import get_profile
+            from activescout.nerf.config import get_profile, with_precision
 
-            identity["nerf"] = get_profile(self.nerf_profile).to_dict()
+            profile = with_precision(get_profile(self.nerf_profile), resolved.precision)
+            identity["nerf"] = profile.to_dict()
         return identity
 
     @property

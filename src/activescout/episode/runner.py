@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 
@@ -41,6 +42,10 @@ def run_episode(
     belief = _belief(config, city)
     run_dir = rf.prepare_run_dir(run_dir, force)
     rf.write_json(run_dir / rf.CONFIG, _resolved_config(config))
+    if config.uses_nerf:
+        from activescout.nerf.precision import describe
+
+        print(describe(_machine(config)), file=sys.stderr)  # the run's first line
     recorder = _recorder(run_dir, "", config, city, belief)
     if live:
         from activescout.report.live import RerunLiveSink, TeeRecorder  # rerun: on use only
@@ -123,11 +128,21 @@ def _belief(config: EpisodeConfig, city: CityMap):
 
 
 def _resolved_config(config: EpisodeConfig) -> dict:
-    return {
+    resolved = {
         **config.identity(),
         "depth": {"kind": DEPTH_KIND, "sky_m": SKY_DEPTH_M},
         "versions": rf.package_versions(),
     }
+    if config.uses_nerf:
+        resolved["machine"] = _machine(config)
+    return resolved
+
+
+def _machine(config: EpisodeConfig) -> dict:
+    """A NeRF scout's precision, why it was chosen, and the CPU it runs on."""
+    from activescout.nerf.precision import machine_record  # torch: NeRF scouts only
+
+    return machine_record(config.precision, config.device)
 
 
 def _summary(

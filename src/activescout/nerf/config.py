@@ -111,7 +111,9 @@ class TrainerConfig:
     # pieces through every cell the grid calls occupied, adds up (nerf/README.md)
     free_space_points: int = 2048
     free_space_weight: float = 0.3
-    bf16: bool = True  # autocast of the MLP (AMX-BF16 on this CPU, tensor cores on GPU)
+    # autocast of the MLP: fast with AMX-BF16 / AVX512-BF16 or tensor cores, ~2.9x slower
+    # than fp32 where bf16 is emulated; runs set it per machine (with_precision)
+    bf16: bool = True
     # tables: Adam on the rows a step touched only (nerf/optim.py LazyAdam; the MLP gets
     # plain Adam from the same optimiser): a little faster on cpu-fast's tables, 1.4x on
     # cpu-fine's, and no less PSNR within 30 s (nerf/README.md). False: torch's Adam
@@ -192,6 +194,15 @@ def _profiles() -> dict[str, NerfConfig]:
 
 
 PROFILES = _profiles()
+
+
+def with_precision(cfg: NerfConfig, precision: str) -> NerfConfig:
+    """``cfg`` with its MLP in ``precision`` ("fp32" or "bf16", as nerf.precision.resolve
+    gives it)."""
+    if precision not in ("fp32", "bf16"):
+        raise ValueError(f"precision must be fp32 or bf16 here, got {precision!r}")
+    return dataclasses.replace(
+        cfg, trainer=dataclasses.replace(cfg.trainer, bf16=precision == "bf16"))
 
 
 def get_profile(name: str) -> NerfConfig:
