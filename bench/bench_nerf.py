@@ -16,7 +16,7 @@ Throughput: the same survey images, sampler, renderer, loss and MLP (2 x 128) fo
 encoding; the baseline is a pure-torch hash grid (a Python loop over 16 levels and 8
 corners, fp32, the default Adam), the others use fused gathers (on CPU the planes' own
 kernels, nerf/kernels.py), the MLP in the precision ``--precision`` resolves to (auto:
-what this machine runs fastest, nerf/precision.py; the header says what it picked and
+what the CPU at hand runs fastest, nerf/precision.py; the header says what it picked and
 why) and lazy Adam on the touched table rows (the cpu profiles) or fused Adam over
 every entry (for the ratio), at cpu-fast's 1024 rays per member and step. cpu-fast runs
 in both precisions side by side, the one auto picks marked. The last row ("ceiling") is

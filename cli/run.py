@@ -96,7 +96,7 @@ def run(
     nerf_profile: str = typer.Option(None, help="NeRF profile: cpu-fast, cpu-fine, paper or tiny."),
     device: str = typer.Option(None, help="Where the NeRF trains: auto, cpu or cuda."),
     precision: str = typer.Option(
-        None, help="The NeRF MLP's dtype: auto (what this machine runs fastest), fp32 or bf16."
+        None, help="The NeRF MLP's dtype: auto (what the CPU or GPU runs fastest), fp32 or bf16."
     ),
     force: bool = typer.Option(False, help="Replace an existing run folder."),
     live: bool = typer.Option(False, help="Also stream the run to a Rerun viewer."),

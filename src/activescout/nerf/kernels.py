@@ -4,7 +4,7 @@ The tables' backward is ``buffer[idx[p, c]] += w[p, c] * grad[p]`` over every po
 and corner ``c``. In torch that takes a broadcast multiply into a (points x corners x
 features) tensor (its innermost dimension is 8 features wide, too short for the
 vectorised loop: ~1.3 ns per element) and then an ``index_add_`` of it; one loop that
-adds each product where it goes costs a quarter of the two on this CPU (cpu-fast on
+adds each product where it goes costs a quarter of the two on an AMX-BF16 Xeon (cpu-fast on
 philly_cc: 1.6 vs 7-10 ms per member and step, ``python bench/bench_nerf.py --part
 kernels``). The loop adds in the same order as ``index_add_`` (point after point, corner
 after corner) and rounds the same way (a product, then a sum: no fused multiply-add), so
