@@ -20,8 +20,9 @@ def nerf_fit(
     profile: str = typer.Option("cpu-fast", "--profile", help="cpu-fast, cpu-fine, paper or tiny."),
     out: Path = typer.Option(Path("runs/nerf-fit"), "--out", help="Folder for PNGs + model."),
     device: str = typer.Option("cpu", "--device", help="cpu or cuda."),
-    precision: str = typer.Option("auto", "--precision",
-                                  help="The MLP's dtype: auto (what the CPU or GPU runs fastest), fp32, bf16."),
+    precision: str = typer.Option(
+        "auto", "--precision",
+        help="The MLP's dtype: auto (what the CPU or GPU runs fastest), fp32, bf16."),
     held_out: int = typer.Option(4, "--held-out", min=1, help="Held-out views to score."),
     seed: int = typer.Option(0, "--seed"),
     threads: int = typer.Option(0, "--threads", min=0, help="Torch threads (0: all cores)."),

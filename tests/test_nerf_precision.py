@@ -115,7 +115,7 @@ def test_the_belief_trains_in_the_resolved_precision(small_city, monkeypatch, ca
 def test_cli_refuses_an_unknown_precision(tmp_path):
     from typer.testing import CliRunner
 
-    from cli.main import app
+    from activescout.cli.main import app
 
     result = CliRunner().invoke(app, ["run", "--precision", "half", "--run-dir",
                                       str(tmp_path / "run")])

@@ -83,8 +83,8 @@ def test_episodes_run_under_the_reference_preset_and_with_a_random_scout(
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "activescout.cli.main", *args], capture_output=True,
-                          text=True, cwd=Path(__file__).parents[1])
+    return subprocess.run([sys.executable, "-m", "activescout.cli.main", *args],
+                          capture_output=True, text=True, cwd=Path(__file__).parents[1])
 
 
 @pytest.mark.parametrize(

@@ -82,8 +82,8 @@ def test_the_top500_table_takes_its_errors_from_the_top500_columns(sweep, tmp_pa
     # the per-run table gives both
     assert {"mean_te_mean_m", "top500_te_mean_m"} <= set(report.per_run.columns)
     done = subprocess.run(
-        [sys.executable, "-m", "activescout.cli.main", "report", str(sweep), "--out", str(tmp_path / "x"),
-         "--estimator", "median"],
+        [sys.executable, "-m", "activescout.cli.main", "report", str(sweep),
+         "--out", str(tmp_path / "x"), "--estimator", "median"],
         capture_output=True, text=True, cwd=Path(__file__).parents[1],
     )
     assert done.returncode == 2 and not (tmp_path / "x").exists()

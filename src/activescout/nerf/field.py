@@ -47,7 +47,8 @@ class Field(nn.Module):
     def _raw(self, points_m: torch.Tensor) -> torch.Tensor:
         if self.cfg.sort_cell_m > 0 and len(points_m) > 4096:
             # gather and scatter of the tables are memory-bound: visiting the points in
-            # spatial order keeps the rows they touch in cache (~1.4x per step on an AMX-BF16 Xeon, docs/performance.md)
+            # spatial order keeps the rows they touch in cache (~1.4x per step on an
+            # AMX-BF16 Xeon, docs/performance.md)
             order = self._spatial_order(points_m)
             raw = self._raw_unsorted(points_m[order])
             return torch.empty_like(raw).index_copy_(0, order, raw)
