@@ -392,7 +392,10 @@ def test_a_profile_edited_in_code_is_a_new_run_not_a_resume(monkeypatch, tmp_pat
     rf.write_json(run_dir / rf.CONFIG, config.identity())
     rf.write_json(run_dir / rf.SUMMARY, {"status": "complete"})
     assert is_complete(run_dir, before.config_hash)
-    assert config.identity()["nerf"] == nerf_config.get_profile("tiny").to_dict()
+    # the profile as the run trains it: its MLP in the precision the config resolves to
+    trained = nerf_config.with_precision(nerf_config.get_profile("tiny"),
+                                         config.resolved().precision)
+    assert config.identity()["nerf"] == trained.to_dict()
 
     tiny = nerf_config.PROFILES["tiny"]
     edited = dataclasses.replace(tiny, trainer=dataclasses.replace(tiny.trainer, lr=0.5))
