@@ -372,7 +372,7 @@ def test_run_live_streams_to_a_viewer_server(tmp_path, small_city):
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
     )
     try:
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 120  # the server's first start can be slow on a busy CPU
         while not _listening(port):
             assert server.poll() is None, server.stderr.read().decode()[-2000:]
             assert time.monotonic() < deadline, "the rerun server did not start"
@@ -382,7 +382,11 @@ def test_run_live_streams_to_a_viewer_server(tmp_path, small_city):
                               live_address=f"rerun+http://127.0.0.1:{port}/proxy")
     finally:
         server.send_signal(signal.SIGINT)  # Ctrl-C: the server writes what it has, ends
-        server.wait(timeout=30)
+        try:
+            server.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            server.kill()  # the assertions below then say what did not arrive
+            server.wait()
         server.stderr.close()
     assert summary["status"] == "complete" and summary["warnings"] == []
     archetypes, entities = _archetypes(received)

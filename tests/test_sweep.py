@@ -222,12 +222,16 @@ def test_report_is_made_on_the_sweep(local_sweep):
 def test_interrupted_sweep_resumes_with_only_the_missing_runs(maps_dir, one_by_one, tmp_path):
     """Ctrl-C a real `activescout sweep` after its first run, then rerun it."""
     out = tmp_path / "cut"
+    # Enough runs that the signal cannot arrive after the last: a tiny ground-truth run
+    # renders nothing and can take less than the poll below.
+    cut = SweepSpec(maps=("tiny",), policies=("gt-mi", "gt-map"), seeds=tuple(range(3, 13)),
+                    settings=TINY)
     cmd = [sys.executable, "-m", "activescout.cli.main", "sweep", "--maps", "tiny", "--policies",
-           "gt-mi,gt-map", "--seeds", "3,4", *TINY_SETS, "--workers", "1", "--no-report",
-           "--out", str(out)]
+           "gt-mi,gt-map", "--seeds", ",".join(map(str, cut.seeds)), *TINY_SETS,
+           "--workers", "1", "--no-report", "--out", str(out)]
     process = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                cwd=Path(__file__).parents[1])
-    first = _wait_for_first_complete(out, process)
+    first = _wait_for_first_complete(out, process, cut)
     process.send_signal(signal.SIGINT)  # what Ctrl-C sends
     output = process.communicate(timeout=60)[0].decode()
     assert process.returncode != 0, output
@@ -243,10 +247,11 @@ def test_interrupted_sweep_resumes_with_only_the_missing_runs(maps_dir, one_by_o
     (out / first.name / "kept").write_text("")  # marks a folder that must be skipped
 
     # a run killed hard has no summary: it must be rerun too
-    result = sweep_and_close(LocalExecutor(workers=2), GRID, out)
+    result = sweep_and_close(LocalExecutor(workers=2), cut, out)
     assert (result.counts.skipped, result.counts.done) == (complete, len(statuses) - complete)
     assert (out / first.name / "kept").exists()
-    assert_same_metrics(result.summaries, one_by_one)
+    assert_same_metrics({n: s for n, s in result.summaries.items() if n in one_by_one},
+                        one_by_one)
     assert json.loads((out / MANIFEST).read_text())["status"] == "complete"
 
 
@@ -281,11 +286,12 @@ def test_a_ctrl_c_between_a_runs_end_and_its_record_leaves_it_complete(
     assert (result.counts.skipped, result.counts.done) == (1, 3)
 
 
-def _wait_for_first_complete(out: Path, process: subprocess.Popen, timeout_s: float = 120):
+def _wait_for_first_complete(out: Path, process: subprocess.Popen, spec: SweepSpec = GRID,
+                             timeout_s: float = 120):
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         assert process.poll() is None, process.stdout.read().decode()
-        for run in GRID.runs():
+        for run in spec.runs():
             if is_complete(out / run.name, run.config_hash):
                 return run
         time.sleep(0.05)
