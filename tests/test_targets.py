@@ -134,12 +134,18 @@ def test_active_walks_at_most_20_edges_per_planning_step_then_waits(city):
     assert walked_full_legs > 0  # the far targets did walk whole 20-edge legs
 
 
-def test_active_targets_stay_when_all_seen_and_move_after_a_reset(city):
+def _four_targets_with_everything_seen(city, name):
+    """(rng, policy, its 4 start cells, a seen buffer with every cell marked)."""
     rng = np.random.default_rng(2)
-    policy = make_target_policy("active")
+    policy = make_target_policy(name)
     cells = policy.reset(rng, city, 4)
     buffer = SeenBuffer(city.grid.n_cells)
     buffer.mark(np.ones(city.grid.n_cells))
+    return rng, policy, cells, buffer
+
+
+def test_active_targets_stay_when_all_seen_and_move_after_a_reset(city):
+    rng, policy, cells, buffer = _four_targets_with_everything_seen(city, "active")
     policy.plan(cells, buffer.mask, rng)
     for _ in range(5):
         np.testing.assert_array_equal(policy.step(cells, buffer.mask, rng), cells)
@@ -150,11 +156,7 @@ def test_active_targets_stay_when_all_seen_and_move_after_a_reset(city):
 
 
 def test_evasive_targets_fall_back_and_retarget_after_a_reset(city):
-    rng = np.random.default_rng(2)
-    policy = make_target_policy("evasive")
-    cells = policy.reset(rng, city, 4)
-    buffer = SeenBuffer(city.grid.n_cells)
-    buffer.mark(np.ones(city.grid.n_cells))
+    rng, policy, cells, buffer = _four_targets_with_everything_seen(city, "evasive")
     new = policy.step(cells, buffer.mask, rng)
     assert np.all(policy.goals == -1)  # nothing left to hide in: random walk
     assert np.any(new != cells)
