@@ -314,8 +314,8 @@ class _CountingBelief:
 
 
 def _planner(objective, **changes):
-    from activescout.episode.scout import ScoutPlanner
     from activescout.planning.objectives import OBJECTIVES
+    from activescout.planning.planner import ScoutPlanner
 
     o = OBJECTIVES[objective]
     settings = dict(objective=o, lambda_=10.0, choice_rule=o.choice_rule, detect_prob=0.95,
@@ -392,7 +392,7 @@ def test_reference_camera_sweep():
 
 
 def test_leg_views_add_what_the_scout_sees_on_its_way(wall_city):
-    from activescout.episode.scout import leg_visibility
+    from activescout.planning.planner import leg_visibility
 
     belief = _CountingBelief(wall_city)
     start = np.array([-150.0, 0.0, 100.0, 0.0, -30.0])

@@ -24,10 +24,10 @@ from activescout.belief.ground_truth import GroundTruthMap
 from activescout.camera import Intrinsics
 from activescout.episode.config import EpisodeConfig
 from activescout.episode.recorder import EpisodeRecorder
-from activescout.episode.scout import Plan, ScoutPlanner
 from activescout.episode.survey import free_position_near, reference_survey_poses, survey_poses
 from activescout.maps import CityMap
 from activescout.planning.objectives import OBJECTIVES
+from activescout.planning.planner import Plan, ScoutPlanner
 from activescout.planning.trajectory import plan_trajectory, reference_camera_sweep
 from activescout.recording.metrics import tracking_errors_m
 from activescout.sim import World

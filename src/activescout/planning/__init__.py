@@ -1,4 +1,4 @@
-"""Planning: candidate poses, objectives over the target filters, the choice, trajectories."""
+"""Planning: the scout planner and its parts (candidates, objectives, choice, trajectories)."""
 
 from activescout.planning.candidates import FreeSpace, sample_candidates
 from activescout.planning.choose import choice_probabilities, choose
