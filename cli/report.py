@@ -29,7 +29,8 @@ def report(
     ),
     estimator: str = typer.Option(
         "mean", help="Estimate whose TE the table gives: mean (the posterior mean, the "
-        "paper's text) or top500 (the mean of the 500 heaviest cells, the paper's code)."
+        "paper's text), top500 (the mean of the 500 heaviest cells, the paper's code) or median "
+        "(the spatial median, which minimises the expected distance)."
     ),
 ) -> None:
     """Table II (mean ± std over seeds per map, method, target policy) and the figures."""

@@ -60,7 +60,8 @@ def run(
     ),
     estimator: str = typer.Option(
         None, help="Estimate shown in the progress bar and summary: mean (posterior mean) or "
-        "top500 (the reference code's); metrics.csv records both. [default: mean]"
+        "top500 (the reference code's) or median (spatial median); metrics.csv records all "
+        "three. [default: mean]"
     ),
     detect_rule: str = typer.Option(
         None, help="point (a target is a screen-space point, detectable to --detect-range-m) "

@@ -12,6 +12,7 @@ from activescout.planning import (
     choose,
     detection_information,
     expected_detections,
+    expected_variance_reduction,
     free_path,
     plan_trajectory,
     sample_candidates,
@@ -76,6 +77,50 @@ def test_expected_detections():
     np.testing.assert_allclose(expected_detections(w, vis, 0.9), want)
     with pytest.raises(ValueError, match="share N"):
         expected_detections(w, np.ones((2, 4)), 0.9)
+
+
+def brute_force_variance_reduction(w, v, xy, p_d, p_f):
+    """Prior trace of the covariance minus its expectation over the two outcomes."""
+    def trace(u):
+        u = u / u.sum()
+        return float((u * ((xy - u @ xy) ** 2).sum(1)).sum())
+
+    q = p_d * v + p_f * (1 - v)
+    p_y1 = float(np.sum(w * q))
+    return trace(w) - p_y1 * trace(w * q) - (1 - p_y1) * trace(w * (1 - q))
+
+
+def test_variance_reduction_matches_brute_force():
+    rng = np.random.default_rng(1)
+    weights = rng.random((3, 12)) ** 3
+    weights /= weights.sum(1, keepdims=True)
+    vis = rng.random((4, 12))
+    vis[0] = vis[0] > 0.5
+    xy = rng.normal(size=(12, 2)) * 100.0
+    got = expected_variance_reduction(weights, vis, 0.95, 1e-3, xy)
+    want = [[brute_force_variance_reduction(w, v, xy, 0.95, 1e-3) for w in weights] for v in vis]
+    np.testing.assert_allclose(got, want, rtol=1e-9)
+    with pytest.raises(ValueError, match="cells_xy_m"):
+        expected_variance_reduction(weights, vis, 0.95, 1e-3, xy[:5])
+
+
+def test_variance_reduction_prefers_the_view_that_splits_distant_mass():
+    # Half the mass at x = 0 m, half at x = 1000 m, a little near each.
+    xy = np.array([[0.0, 0.0], [10.0, 0.0], [1000.0, 0.0], [1010.0, 0.0]])
+    w = np.array([[0.45, 0.05, 0.45, 0.05]])
+    views = np.array([
+        [1, 1, 0, 0],  # one mode: the outcome says which
+        [1, 0, 1, 0],  # a cell of each mode: the outcome hardly moves the mean
+        [1, 1, 1, 1],  # everything: the outcome is certain
+        [0, 0, 0, 0],
+    ], float)
+    gain = expected_variance_reduction(w, views, 1.0, 0.0, xy)[:, 0]
+    assert gain.argmax() == 0
+    # Seeing one mode with a perfect detector leaves only the spread within a mode.
+    prior = float(w[0] @ ((xy - w[0] @ xy) ** 2).sum(1))
+    assert gain[0] == pytest.approx(prior - 0.5 * (2 * 0.9 * 0.1 * 10.0**2 / 1.0), rel=1e-9)
+    assert gain[1] < 0.05 * gain[0]
+    np.testing.assert_allclose(gain[2:], 0.0, atol=1e-9)
 
 
 # --- choice -------------------------------------------------------------------------------------

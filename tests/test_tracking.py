@@ -258,7 +258,36 @@ def test_top500_estimator_is_the_renormalised_mean_of_the_heaviest_cells(city):
     np.testing.assert_allclose(bank.estimate("mean"), w @ grid.centres_m)
     assert not np.allclose(bank.estimate("top500"), bank.estimate("mean"))
     with pytest.raises(ValueError, match="unknown estimator"):
-        bank.estimate("median")
+        bank.estimate("mode")
+
+
+def test_median_estimator_minimises_the_expected_distance(city):
+    grid = city.grid
+    bank = GridBayesFilter(grid, 2, corner_ring_kernel())
+    rng = np.random.default_rng(2)
+    for _ in range(3):
+        bank.update(rng.random(grid.n_cells))
+    w = bank.weights
+    median = bank.estimate("median")
+
+    def expected_distance(points):  # (F, 2) -> (F,)
+        return (w * np.linalg.norm(grid.centres_m[None] - points[:, None], axis=-1)).sum(1)
+
+    best = expected_distance(median)
+    assert np.all(best <= expected_distance(bank.estimate("mean")))
+    for offset in ([5.0, 0.0], [0.0, -5.0], [-3.0, 4.0]):  # a local minimum too
+        assert np.all(best <= expected_distance(median + np.array(offset)) + 1e-9)
+
+
+def test_median_of_a_split_posterior_sits_at_the_heavier_part(city):
+    grid = city.grid
+    bank = GridBayesFilter(grid, 1, corner_ring_kernel())
+    heavy, light = grid.centres_m[[grid.n_cells // 3, 2 * grid.n_cells // 3]]
+    w = np.zeros(grid.n_cells)
+    w[[grid.n_cells // 3, 2 * grid.n_cells // 3]] = (0.7, 0.3)
+    bank._weights = w[None]
+    np.testing.assert_allclose(bank.estimate("median")[0], heavy, atol=1.0)
+    np.testing.assert_allclose(bank.estimate("mean")[0], 0.7 * heavy + 0.3 * light)
 
 
 def test_reference_negative_update_zeroes_a_shared_random_40_percent_of_visible_cells(city):

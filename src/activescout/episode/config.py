@@ -31,7 +31,7 @@ from activescout.tracking import (
 
 #: Scout policies: ``BELIEF-OBJECTIVE``, the belief it plans with (gt: the known map,
 #: nerf: the online NeRF) and its objective (planning.objectives.OBJECTIVES).
-SCOUT_POLICIES = ("gt-mi", "gt-map", "gt-random", "nerf-mi", "nerf-map")
+SCOUT_POLICIES = ("gt-mi", "gt-map", "gt-var", "gt-random", "nerf-mi", "nerf-map", "nerf-var")
 #: Scores of the mi / map objectives: ``exact`` (ours) or ``reference`` (the reference
 #: code's, planning.objectives: reference-mi / reference-map).
 OBJECTIVE_SCORES = ("exact", "reference")

@@ -95,6 +95,7 @@ class Episode:
             n_waypoints=config.candidates,
             n_particles=config.particles,
             leg_views=config.leg_views,
+            cells_xy_m=city.grid.centres_m,
         )
         self.recorder = recorder
         # The camera images feed only a learning belief and the log; without either the

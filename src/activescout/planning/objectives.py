@@ -12,6 +12,9 @@ An :class:`Objective` is what a scout policy's second half names (``gt-mi``: the
 * ``mi``: the exact mutual information of the detect / no-detect outcome, plus the
   belief's scene information; drawn in proportion to the score (the paper).
 * ``map``: the expected number of detections, argmax (the paper's greedy baseline).
+* ``var``: the expected reduction of each filter's posterior variance (m^2) by the
+  detect / no-detect outcome, argmax: the one-step Bayes risk of the squared
+  tracking error, the quantity Table II measures (:func:`expected_variance_reduction`).
 * ``random``: no score, a uniform draw among the candidates: the floor every
   information claim must beat, and what the reference code's GTmap+MI amounts to.
 * ``reference-mi`` / ``reference-map``: the reference code's scores
@@ -89,6 +92,45 @@ def expected_detections(weights: np.ndarray, visibility: np.ndarray,
     return detect_prob * (weights @ visibility.T).T
 
 
+def expected_variance_reduction(weights: np.ndarray, visibility: np.ndarray,
+                                detect_prob: float, false_alarm_prob: float,
+                                cells_xy_m: np.ndarray) -> np.ndarray:
+    """(C, F) expected reduction (m^2) of the trace of each filter's posterior covariance
+    by the binary detect / no-detect outcome at each candidate.
+
+    By the law of total variance the expected posterior variance is the prior variance
+    minus the variance of the posterior mean over the outcomes, so with ``q_c`` as in
+    :func:`detection_information`, ``Q = sum_c w_c q_c`` and ``S = sum_c w_c q_c x_c``
+    the reduction is ``|S - Q mu|^2 / (Q (1 - Q))`` (docs/design.md, "Expected variance
+    reduction"): large when the view splits the mass into parts far apart, zero when it
+    sees all of it or none.
+    """
+    weights, visibility = _check(weights, visibility)
+    _check_prob(detect_prob, "detect_prob")
+    _check_prob(false_alarm_prob, "false_alarm_prob")
+    cells_xy_m = np.asarray(cells_xy_m, dtype=np.float64)
+    if cells_xy_m.shape != (weights.shape[1], 2):
+        raise ValueError(f"cells_xy_m must be (N, 2) = ({weights.shape[1]}, 2), "
+                         f"got {cells_xy_m.shape}")
+    n_filters = len(weights)
+    mean_xy = weights @ cells_xy_m  # (F, 2)
+    # One product for Q and both coordinates of S: rows [w, w x, w y] of every filter.
+    moments = np.concatenate([weights, weights * cells_xy_m[:, 0], weights * cells_xy_m[:, 1]])
+    out = np.empty((len(visibility), n_filters))
+    for i in range(0, len(visibility), _ROWS):
+        q = visibility[i : i + _ROWS] * (detect_prob - false_alarm_prob)
+        q += false_alarm_prob
+        m = moments @ q.T  # (3F, rows)
+        p_detect = m[:n_filters]
+        dx = m[n_filters : 2 * n_filters] - p_detect * mean_xy[:, :1]
+        dy = m[2 * n_filters :] - p_detect * mean_xy[:, 1:]
+        spread = p_detect * (1.0 - p_detect)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            gain = np.where(spread > 1e-12, (dx**2 + dy**2) / spread, 0.0)
+        out[i : i + _ROWS] = gain.T
+    return np.maximum(out, 0.0)
+
+
 def reference_detection_images(visibility: np.ndarray, rng: np.random.Generator,
                                 trials: int = 10, false_prob: float = 0.05) -> np.ndarray:
     """(C, N) the reference code's ``p(z|theta)`` of each candidate: a Binomial(``trials``,
@@ -153,35 +195,52 @@ class Objective:
 
     def detection_terms(self, weights: np.ndarray, visibility: np.ndarray,
                         detect_prob: float, false_alarm_prob: float,
-                        rng: np.random.Generator) -> np.ndarray:
+                        rng: np.random.Generator,
+                        cells_xy_m: np.ndarray | None = None) -> np.ndarray:
+        """(C, F) per-filter scores; ``cells_xy_m`` (N, 2) are the cell centres, for the
+        objectives that measure distances."""
         raise NotImplementedError
 
 
 class MutualInformation(Objective):
-    def detection_terms(self, weights, visibility, detect_prob, false_alarm_prob, rng):
+    def detection_terms(self, weights, visibility, detect_prob, false_alarm_prob, rng,
+                        cells_xy_m=None):
         return detection_information(weights, visibility, detect_prob, false_alarm_prob)
 
 
 class ExpectedDetections(Objective):
-    def detection_terms(self, weights, visibility, detect_prob, false_alarm_prob, rng):
+    def detection_terms(self, weights, visibility, detect_prob, false_alarm_prob, rng,
+                        cells_xy_m=None):
         return expected_detections(weights, visibility, detect_prob)
+
+
+class VarianceReduction(Objective):
+    def detection_terms(self, weights, visibility, detect_prob, false_alarm_prob, rng,
+                        cells_xy_m=None):
+        if cells_xy_m is None:
+            raise ValueError("the var objective needs the cell centres (cells_xy_m)")
+        return expected_variance_reduction(weights, visibility, detect_prob,
+                                           false_alarm_prob, cells_xy_m)
 
 
 class NoScore(Objective):
     """All candidates score 0; the default ``argmax`` breaks the tie uniformly. The
     planner renders no view for it (``needs_visibility`` is False)."""
 
-    def detection_terms(self, weights, visibility, detect_prob, false_alarm_prob, rng):
+    def detection_terms(self, weights, visibility, detect_prob, false_alarm_prob, rng,
+                        cells_xy_m=None):
         return np.zeros((len(np.atleast_2d(visibility)), len(np.atleast_2d(weights))))
 
 
 class ReferenceInformation(Objective):
-    def detection_terms(self, weights, visibility, detect_prob, false_alarm_prob, rng):
+    def detection_terms(self, weights, visibility, detect_prob, false_alarm_prob, rng,
+                        cells_xy_m=None):
         return reference_information(weights, visibility, rng)
 
 
 class ReferenceMap(Objective):
-    def detection_terms(self, weights, visibility, detect_prob, false_alarm_prob, rng):
+    def detection_terms(self, weights, visibility, detect_prob, false_alarm_prob, rng,
+                        cells_xy_m=None):
         return reference_map(weights, visibility, rng)
 
 
@@ -191,6 +250,7 @@ OBJECTIVES: dict[str, Objective] = {
     for o in (
         MutualInformation("mi", "proportional", scene_terms=True),
         ExpectedDetections("map", "argmax", scene_terms=False),
+        VarianceReduction("var", "argmax", scene_terms=False),
         NoScore("random", "argmax", scene_terms=False, needs_visibility=False),
         ReferenceInformation("reference-mi", "reference-softmax", scene_terms=True),
         ReferenceMap("reference-map", "argmax", scene_terms=False),

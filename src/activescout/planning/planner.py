@@ -48,6 +48,8 @@ class ScoutPlanner:
     temperature: float = 1.0  # of the softmax rule
     # views scored along the leg besides the final turn (0: the turn only, the paper)
     leg_views: int = 0
+    # (N, 2) filter cell centres, for objectives that measure distances (``var``)
+    cells_xy_m: np.ndarray | None = None
 
     def plan(
         self,
@@ -83,7 +85,8 @@ class ScoutPlanner:
                     1.0 - on_way, self.n_particles, axis=0)
             t1 = time.perf_counter()
             detection = self.objective.detection_terms(
-                weights, visibility, self.detect_prob, self.false_alarm_prob, rng
+                weights, visibility, self.detect_prob, self.false_alarm_prob, rng,
+                cells_xy_m=self.cells_xy_m,
             )
         else:  # a uniform draw: no view is rendered
             t1 = time.perf_counter()

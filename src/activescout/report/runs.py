@@ -24,9 +24,6 @@ from activescout.recording import run_folder as rf
 from activescout.recording.metrics import tracking_error_summary
 
 ERROR_COLUMN = re.compile(r"^error_m_(\d+)$")
-#: The estimators a run records (``error_{name}_m_{i}`` columns beside ``error_m_{i}``, the
-#: config's own); a run recorded before they existed has the posterior mean only.
-ESTIMATORS = ("mean", "top500")
 
 
 @dataclass

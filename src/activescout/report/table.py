@@ -21,7 +21,8 @@ import pandas as pd
 
 from activescout.errors import UserError
 from activescout.recording.metrics import all_found_step
-from activescout.report.runs import ESTIMATORS, Run
+from activescout.report.runs import Run
+from activescout.tracking import ESTIMATORS  # runs record error_{name}_m_{i} of each
 
 KEYS = ["map", "method", "target_policy"]
 MEASURES = ["te_mean_m", "te_min_m", "te_max_m"]

@@ -29,8 +29,11 @@ where it is > 0 (about 40 % of them), and a detection sets the weight of its cel
 ``1 - draw / 10`` without touching the rest.
 
 Estimators (:data:`ESTIMATORS`): ``mean``, the posterior mean over all cells (the
-paper's text), and ``top500``, the weighted mean of the 500 highest-weight cells,
-renormalised (the paper's reference code).
+paper's text), which minimises the expected squared error; ``top500``, the weighted
+mean of the 500 highest-weight cells, renormalised (the paper's reference code); and
+``median``, the posterior's spatial (geometric) median, which minimises the expected
+distance, the quantity Table II averages: for a posterior split between two places it
+sits at the heavier one instead of between them.
 """
 
 from __future__ import annotations
@@ -51,8 +54,33 @@ MOTION_RULES = ("mass-keeping", "masked", "unmasked")
 DEFAULT_MOTION_RULE = "mass-keeping"
 #: Cells of the ``top500`` estimator.
 TOP_CELLS = 500
-ESTIMATORS = ("mean", "top500")
+ESTIMATORS = ("mean", "top500", "median")
+#: Most Weiszfeld iterations of the ``median`` estimator (started at the mean, it stops
+#: once no estimate moves 0.1 m).
+MEDIAN_ITERATIONS = 50
 DEFAULT_ESTIMATOR = "mean"
+
+
+def spatial_median(weights: np.ndarray, points_m: np.ndarray,
+                   iterations: int = MEDIAN_ITERATIONS, tol_m: float = 0.1) -> np.ndarray:
+    """(F, 2) the point minimising sum_c w_fc |x_c - m_f| for every row of ``weights``
+    (F, N) over ``points_m`` (N, 2), by Weiszfeld's iteration from the weighted mean, all
+    rows at once, until no estimate moves more than ``tol_m``. A point within 1e-6 m of
+    the estimate is given that distance, which keeps the step finite when the median
+    lands on a cell centre."""
+    points_sq = (points_m**2).sum(axis=1)  # |x|^2 - 2 x.m + |m|^2: no (F, N, 2) temporary
+    estimate = weights @ points_m
+    for _ in range(iterations):
+        distance_sq = points_sq - 2.0 * (estimate @ points_m.T)
+        distance_sq += (estimate**2).sum(axis=1, keepdims=True)
+        pull = weights / np.sqrt(np.maximum(distance_sq, 1e-12))
+        total = pull.sum(axis=1, keepdims=True)
+        moved = np.divide(pull @ points_m, total, out=estimate.copy(), where=total > 0)
+        step_m = np.abs(moved - estimate).max(initial=0.0)
+        estimate = moved
+        if step_m < tol_m:
+            break
+    return estimate
 
 
 class GridBayesFilter:
@@ -126,6 +154,8 @@ class GridBayesFilter:
         (``top500``)."""
         if estimator == "mean":
             return self._weights @ self.grid.centres_m
+        if estimator == "median":
+            return spatial_median(self._weights, self.grid.centres_m)
         if estimator != "top500":
             raise ValueError(
                 f"unknown estimator {estimator!r}; choose one of {', '.join(ESTIMATORS)}"
