@@ -73,7 +73,7 @@ def test_seen_buffer_reset_timing(rule, resets):
 
 
 @pytest.mark.parametrize(
-    "field, value", [("motion_rule", "teleport"), ("estimator", "median"),
+    "field, value", [("motion_rule", "teleport"), ("estimator", "mode"),
                      ("detect_rule", "psychic"), ("seen_reset", "never")]
 )
 def test_unknown_names_list_the_valid_ones(field, value):
