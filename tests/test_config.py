@@ -62,6 +62,7 @@ def test_the_default_game_is_the_reference_protocol_with_the_principled_filter()
     assert (c.target_policy, c.detect_rule, c.detect_range_m, c.seen_range_m) == (
         "active", "point", 1000.0, 0.0)
     assert (c.motion_rule, c.estimator, c.predict_stationary) == ("mass-keeping", "mean", False)
+    assert c.predict_every == 10  # the filters' spread matched to the targets' speed
     assert c.predicts and not c.override(target_policy="stationary").predicts
     assert c.override(target_policy="stationary", predict_stationary=True).predicts
 
@@ -85,6 +86,8 @@ def test_unknown_names_list_the_valid_ones(field, value):
 def test_scored_views_delay():
     c = EpisodeConfig()
     assert c.scored_views_delay == 0
-    assert c.override(score_predicted=True).scored_views_delay == 25  # mid final turn
-    assert c.override(score_predicted=True, leg_views=4).scored_views_delay == 15
+    every_step = c.override(predict_every=1)
+    assert every_step.override(score_predicted=True).scored_views_delay == 25  # mid final turn
+    assert every_step.override(score_predicted=True, leg_views=4).scored_views_delay == 15
+    assert c.override(score_predicted=True).scored_views_delay == 2  # motion steps: 25 / 10
     assert c.override(score_predicted=True, target_policy="stationary").scored_views_delay == 0

@@ -30,6 +30,7 @@ REFERENCE_FIELDS = {
     "particles": 1,
     "objective_score": "reference",
     "seen_reset": "reference",
+    "predict_every": 1,
 }
 
 
@@ -93,8 +94,8 @@ def _cli(*args):
         (["--preset", "paper"], "error: unknown preset 'paper'; choose one of reference"),
         (["--policy", "gt-best"], "error: unknown policy 'gt-best'; choose one of "
          + ", ".join(SCOUT_POLICIES)),
-        (["--estimator", "median"], "error: unknown --estimator 'median'; choose one of "
-         "mean, top500"),
+        (["--estimator", "mode"], "error: unknown --estimator 'mode'; choose one of "
+         "mean, top500, median"),
     ],
 )
 def test_bad_names_exit_2_with_one_error_line_and_no_run_folder(tmp_path, args, message):

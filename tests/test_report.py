@@ -80,14 +80,16 @@ def test_the_top500_table_takes_its_errors_from_the_top500_columns(sweep, tmp_pa
     assert row["estimator"] == "top500" and row["te_mean_m"] == pytest.approx(expected)
     assert "| boxes | gt-mi | active | top500 | 2 |" in report.markdown
     # the per-run table gives both
-    assert {"mean_te_mean_m", "top500_te_mean_m"} <= set(report.per_run.columns)
+    assert {"mean_te_mean_m", "top500_te_mean_m", "median_te_mean_m"} <= set(
+        report.per_run.columns)
     done = subprocess.run(
         [sys.executable, "-m", "activescout.cli.main", "report", str(sweep),
-         "--out", str(tmp_path / "x"), "--estimator", "median"],
+         "--out", str(tmp_path / "x"), "--estimator", "mode"],
         capture_output=True, text=True, cwd=Path(__file__).parents[1],
     )
     assert done.returncode == 2 and not (tmp_path / "x").exists()
-    assert done.stderr.strip() == "error: unknown estimator 'median'; choose one of mean, top500"
+    assert done.stderr.strip() == (
+        "error: unknown estimator 'mode'; choose one of mean, top500, median")
 
 
 @pytest.mark.slow

@@ -79,9 +79,11 @@ class EpisodeConfig:
     negative_update: str = "bayes"
     # stationary targets: filters skip the motion step (the reference does the same)
     predict_stationary: bool = False
-    # control steps between motion predictions of the filters: the ring kernel moves mass
-    # two cells per application, targets walk one edge per step
-    predict_every: int = 1
+    # control steps between motion predictions of the filters. The ring kernel spreads
+    # mass by ~2.4 cells^2 per axis per application; every 10th step that is ~54 m rms per
+    # planning step, the active targets' measured displacement (46-64 m rms on the bundled
+    # cities; docs/design.md, "Motion rate"); every step (the paper's) is ~3x that.
+    predict_every: int = 10
     # planning
     candidates: int = 10
     particles: int = 10
