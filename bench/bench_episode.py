@@ -8,7 +8,7 @@
 Runs the paper's protocol (4 active targets, seed 88) into a temporary folder and
 prints wall time, the per-phase totals from the metrics table (render, filter,
 planning, trajectory, recording, ...) and the ratio of the wall time to the budget of
-the issue (5 minutes for gt-mi on this 2-core machine; 30 minutes for nerf-mi).
+the issue (5 minutes for gt-mi on 2 cores; 30 minutes for nerf-mi).
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ import pandas as pd
 
 from activescout.episode.config import EpisodeConfig
 from activescout.episode.runner import run_episode
+from activescout.sensing import VISIBILITY_METHODS
 from activescout.sweep import parse_sets
 
 BUDGET_S = {"gt-mi": 300.0, "gt-map": 300.0, "nerf-mi": 1800.0, "nerf-map": 1800.0}
@@ -37,9 +38,9 @@ def main() -> None:
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                         help="any other EpisodeConfig field, e.g. --set nerf_steps=100")
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0: the cores)")
-    parser.add_argument("--visibility", choices=("heightfield", "render"), default=None,
-                        help="how the simulator decides the cells a view sees (default: "
-                        "the simulator's, ACTIVESCOUT_VISIBILITY or heightfield)")
+    parser.add_argument("--visibility", choices=VISIBILITY_METHODS, default=None,
+                        help="the config's visibility: how the cells a view sees are "
+                        "decided (default: heightfield; render: the reference paths)")
     parser.add_argument("--run-dir", type=Path, default=None,
                         help="break down a recorded run instead of running one")
     args = parser.parse_args()
@@ -48,11 +49,6 @@ def main() -> None:
         config = json.loads((args.run_dir / "config.json").read_text())["config"]
         breakdown(summary, config, pd.read_csv(args.run_dir / "metrics.csv"), summary["wall_s"])
         return
-    if args.visibility:
-        from activescout.sim import world
-
-        world.DEFAULT_VISIBILITY = args.visibility
-        print(f"visibility: {args.visibility}")
     if args.threads:
         import torch
 
@@ -60,7 +56,8 @@ def main() -> None:
     config = EpisodeConfig(
         map=args.map, policy=args.policy, planning_steps=args.planning_steps, seed=args.seed,
         **parse_sets(args.set),
-    )
+    ).override(visibility=args.visibility)
+    print(f"visibility: {config.visibility}")
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         summary = run_episode(config, Path(tmp) / "run")

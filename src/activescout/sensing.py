@@ -29,6 +29,12 @@ from activescout.camera import Intrinsics
 DETECT_RULES = ("point", "pixels")
 DEFAULT_DETECT_RULE = "point"
 DEFAULT_RANGE_M = 1000.0
+#: How the filter cells a view sees are decided (``EpisodeConfig.visibility``): line of
+#: sight over a height field (the city's raster in the simulator; the NeRF belief's
+#: observed surfaces collapsed to columns), or the references: depth renders of the
+#: city mesh (``World``), the voxel march through the NeRF's surface grid (``NerfBelief``).
+VISIBILITY_METHODS = ("heightfield", "render")
+DEFAULT_VISIBILITY = "heightfield"
 
 
 def sensing_ranges_m(

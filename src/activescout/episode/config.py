@@ -17,7 +17,7 @@ from activescout.episode.survey import SURVEYS
 from activescout.errors import UserError
 from activescout.planning.choose import CHOICE_RULES
 from activescout.planning.trajectory import CAMERA_SWEEPS
-from activescout.sensing import DETECT_RULES
+from activescout.sensing import DETECT_RULES, VISIBILITY_METHODS
 from activescout.targets import TARGET_POLICIES
 from activescout.tracking import (
     DEFAULT_ESTIMATOR,
@@ -96,6 +96,8 @@ class EpisodeConfig:
     # resolution of the depth renders that decide which cells a view sees; 0 = the
     # simulator's default (sim.world.VISIBILITY_PX, chosen by its agreement with ray casts)
     visibility_px: int = 0
+    # line of sight to the cells: heightfield, or render (the references; sensing.py)
+    visibility: str = "heightfield"
     n_yaws: int = 4
     # NeRF scout (nerf-mi / nerf-map)
     nerf_profile: str = "cpu-fast"
@@ -131,6 +133,7 @@ class EpisodeConfig:
             ("negative_update", NEGATIVE_UPDATES),
             ("camera_sweep", CAMERA_SWEEPS),
             ("survey", SURVEYS),
+            ("visibility", VISIBILITY_METHODS),
         ):
             _require(
                 getattr(self, name) in valid,

@@ -67,6 +67,7 @@ class Episode:
             detect_rule=config.detect_rule,
             detect_range_m=config.detect_range_m,
             seen_range_m=config.seen_range_m,
+            visibility=config.visibility,
         )
         vis = (
             self.intrinsics.scaled(config.visibility_px)

@@ -10,7 +10,6 @@ low-resolution occluder depth renders compared with the projected cell centres
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,7 +28,9 @@ from activescout.maps.city import CityMap
 from activescout.sensing import (
     DEFAULT_DETECT_RULE,
     DEFAULT_RANGE_M,
+    DEFAULT_VISIBILITY,
     DETECT_RULES,
+    VISIBILITY_METHODS,
     sensing_ranges_m,
 )
 from activescout.sim.headless import pyrender, shared_renderer
@@ -49,13 +50,6 @@ SKY_RGBA = (0.62, 0.75, 0.90, 1.0)
 #: 64 px: 97.9-99 %); a view costs ~3 ms of fixed work plus ~1 ms per 64 x 64 pixels,
 #: so the yaw-turn union of 100 candidates stays under 3 s.
 VISIBILITY_PX = 128
-#: How :meth:`World.visible_cells` decides what a view sees: line of sight over the
-#: height field (no GL; tens of times faster, and as close to per-cell ray casts as the
-#: render, tests/test_heightfield.py) or depth renders (the reference).
-VISIBILITY_METHODS = ("heightfield", "render")
-#: The method of a World built without one (``ACTIVESCOUT_VISIBILITY=render`` selects
-#: the reference for a whole run, as bench/bench_episode.py --visibility does).
-DEFAULT_VISIBILITY = os.environ.get("ACTIVESCOUT_VISIBILITY", "heightfield")
 ZNEAR_M = 0.5
 _FLAGS_RGB = pyrender.RenderFlags.FLAT  # lighting is baked into the vertex colours
 # SEG disables multisampling, so every depth sample lies at its pixel centre, matching
@@ -90,11 +84,14 @@ class World:
         detect_rule: str = DEFAULT_DETECT_RULE,
         detect_range_m: float = DEFAULT_RANGE_M,
         seen_range_m: float = 0.0,
-        visibility: str | None = None,
+        visibility: str = DEFAULT_VISIBILITY,
     ):
         self.city = city
-        #: Default method of :meth:`visible_cells` (one of :data:`VISIBILITY_METHODS`).
-        self.visibility = _check_method(visibility or DEFAULT_VISIBILITY)
+        #: Default method of :meth:`visible_cells` (one of
+        #: :data:`~activescout.sensing.VISIBILITY_METHODS`): line of sight over the height
+        #: field (no GL; tens of times faster, and as close to per-cell ray casts as the
+        #: render, tests/test_heightfield.py) or depth renders (the reference).
+        self.visibility = _check_method(visibility)
         self._heightfield = HeightFieldVisibility(city.heights)
         self.intrinsics = intrinsics
         aspect = intrinsics.height_px / intrinsics.width_px
