@@ -9,7 +9,9 @@ candidates (10 waypoints x 10 particles), and scores them at 16 px (the baseline
 lower: seconds, the speed-up, and how well each resolution's candidate scores agree
 with the baseline's (largest relative difference, same best candidate). Visibility:
 occlusion lines from every snapped origin to every cell (the baseline) against only the
-lines to cells some pose of that origin sees within range (what the belief does).
+lines to cells some pose of that origin sees within range (the ``render`` path) and
+against line of sight over the solid grid's column tops (``heightfield``, the default),
+with the agreement of the two on the (pose, cell) pairs in view.
 """
 
 from __future__ import annotations
@@ -61,7 +63,7 @@ def main() -> None:
         terms = belief.scene_information(poses)
         seconds = time.perf_counter() - t0
         results[px] = (seconds, sum(terms.values()).reshape(10, 10).mean(axis=1))
-    visibility(belief, poses)
+    visibility(belief, poses, world)
     base_px = max(results)
     base_s, base = results[base_px]
     print(f"{args.map}: scene information of 100 candidate poses after {args.steps} steps "
@@ -73,23 +75,65 @@ def main() -> None:
               f"(baseline {int(np.argmax(base))})")
 
 
-def visibility(belief, poses: np.ndarray) -> None:
+def visibility(belief, poses: np.ndarray, world: World) -> None:
+    """The candidates' visibility three ways in one run: the voxel march over every
+    (snapped origin, cell) line (the baseline), the march over only the lines some pose
+    of that origin sees within range (``visibility="render"``), and line of sight over
+    the column tops of the solid grid (``"heightfield"``, the default; its numba
+    compile is left out, the build of the column tops from the grid is in)."""
     from activescout.belief.nerf import OCCLUSION_SNAP_M
 
     belief._solid_grid()  # built once per planning step, not part of the comparison
+    belief.visibility = "heightfield"
+    belief.visible_cells_turn(poses[:1])  # compile the kernel
+    belief._columns = None  # as after new images: the column tops are rebuilt
     t0 = time.perf_counter()
-    ours = belief.visible_cells_turn(poses)
-    ours_s = time.perf_counter() - t0
+    columns = belief.visible_cells_turn(poses) > 0
+    columns_s = time.perf_counter() - t0
+    belief.visibility = "render"
+    t0 = time.perf_counter()
+    march = belief.visible_cells_turn(poses) > 0
+    march_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     in_fov = belief._in_fov_turn(poses)
     snapped, which = np.unique(np.round(poses[:, :3] / OCCLUSION_SNAP_M), axis=0,
                                return_inverse=True)
     every = belief.clear_lines(snapped * OCCLUSION_SNAP_M, belief.cell_points_m)
-    base = (in_fov & every[which.ravel()]).astype(np.float64)
+    base = in_fov & every[which.ravel()]
     base_s = time.perf_counter() - t0
-    print(f"visibility of {belief.cell_points_m.shape[0]} cells from {len(poses)} poses: "
-          f"{ours_s:.2f} s, every line {base_s:.2f} s ({base_s / ours_s:.1f}x); "
-          f"same result: {bool(np.array_equal(ours, base))}")
+    exact = in_fov & belief.clear_lines(poses[:, :3], belief.cell_points_m, in_fov)
+    belief.visibility = "heightfield"
+    n_view = int(in_fov.sum())
+    print(f"visibility of {belief.cell_points_m.shape[0]} cells from {len(poses)} poses "
+          f"({n_view} (pose, cell) pairs in view, {march[in_fov].mean():.1%} of them seen "
+          "by the march):")
+    print(f"  march, every line (baseline)  {base_s:6.3f} s")
+    print(f"  march, lines in view (render) {march_s:6.3f} s  {base_s / march_s:6.1f}x  "
+          f"same result: {bool(np.array_equal(march, base))}")
+    print(f"  column tops (heightfield)     {columns_s:6.3f} s  {base_s / columns_s:6.1f}x  "
+          f"({march_s / columns_s:.1f}x the render path)")
+    # the city's own answer where the pose is free in the city too (the candidates are
+    # free in the belief, which has not seen every building)
+    free = world.city.is_free(poses[:, :3])
+    truth = np.zeros_like(in_fov)
+    truth[free] = world.visible_cells_turn(poses[free], n_yaws=belief.n_yaws,
+                                           intrinsics=belief.scoring_intrinsics,
+                                           max_range_m=belief.detection_range_m)
+    in_city = in_fov & free[:, None]
+    print("  agreement on in-view pairs (only the first sees, only the second):")
+    for name, a, b, pairs in (
+            ("heightfield vs render", columns, march, in_fov),
+            ("heightfield vs the march from exact positions", columns, exact, in_fov),
+            (f"heightfield vs the city ({free.sum()} free poses)", columns, truth, in_city),
+            ("render vs the city", march, truth, in_city)):
+        print(f"    {name:<46} {agree(a, b, pairs)}")
+
+
+def agree(a: np.ndarray, b: np.ndarray, in_view: np.ndarray) -> str:
+    """The share of in-view pairs where a and b agree, and the counts of each side's
+    extra seen pairs."""
+    return (f"{(a == b)[in_view].mean():6.2%} ({int((a & ~b & in_view).sum())}, "
+            f"{int((b & ~a & in_view).sum())})")
 
 
 if __name__ == "__main__":

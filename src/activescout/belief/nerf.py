@@ -5,7 +5,13 @@
 - A filter cell is visible from a pose when it is in the field of view of the yaw turn,
   within detection range, and the segment from the camera to it crosses no solid voxel
   of the NeRF's occupancy grid (the paper: "if any voxel along this ray has a NeRF
-  volume density above a threshold, the particle is unobservable"). Solid = a voxel
+  volume density above a threshold, the particle is unobservable"). Two ways to test
+  the segment (``visibility``): ``heightfield`` (default) collapses the solid voxels into
+  a height field, the top of each (x, y) column's highest solid voxel, and walks it
+  with the simulator's kernel (:mod:`activescout.sim.heightfield`): exact per column and
+  tens of times cheaper; ``render`` (the reference) samples each segment every voxel
+  length through the 3-D grid, where space under a solid voxel that no camera saw
+  below stays clear. Both stop two voxels short of the cell. Solid = a voxel
   holding an observed surface (depth is observed, so the grid knows where surfaces
   are), dilated by one voxel to close the gaps between surface samples at range. The
   field's own density estimate is *not* used here: an online NeRF grows floaters in
@@ -32,7 +38,8 @@ from activescout.errors import UserError
 from activescout.maps.grid import FilterGrid
 from activescout.maps.scene import SceneParams
 from activescout.nerf import NerfEnsemble, NonFiniteLossError
-from activescout.sensing import sensing_ranges_m
+from activescout.sensing import DEFAULT_VISIBILITY, VISIBILITY_METHODS, sensing_ranges_m
+from activescout.sim.heightfield import ColumnTops, HeightFieldVisibility
 from activescout.sim.visibility import in_view, within_range
 
 #: Particles closer than this share one occlusion test (their yaw-turn FOV stays exact):
@@ -63,7 +70,13 @@ class NerfBelief(SceneBelief):
         psnr_views: int = 20,
         snapshot_intrinsics: Intrinsics | None = None,
         detection_range_m: float = np.inf,
+        visibility: str = DEFAULT_VISIBILITY,
     ) -> None:
+        if visibility not in VISIBILITY_METHODS:
+            raise ValueError(f"unknown visibility {visibility!r}; choose one of "
+                             f"{', '.join(VISIBILITY_METHODS)}")
+        self.visibility = visibility
+        self._columns: tuple[torch.Tensor, HeightFieldVisibility] | None = None
         self.nerf = nerf
         self.scene = scene
         self.steps_per_phase = int(steps_per_phase)
@@ -124,6 +137,8 @@ class NerfBelief(SceneBelief):
     # -- visibility and free space ------------------------------------------------------
     def visible_cells_turn(self, poses: np.ndarray) -> np.ndarray:
         poses = np.asarray(poses, dtype=np.float64).reshape(-1, 5)
+        if self.visibility == "heightfield":
+            return self._visible_over_columns(poses).astype(np.float64)
         in_fov = self._in_fov_turn(poses)
         snapped, which = np.unique(
             np.round(poses[:, :3] / OCCLUSION_SNAP_M), axis=0, return_inverse=True
@@ -134,6 +149,27 @@ class NerfBelief(SceneBelief):
         np.logical_or.at(wanted, which, in_fov)
         clear = self.clear_lines(snapped * OCCLUSION_SNAP_M, self.cell_points_m, wanted)
         return (in_fov & clear[which]).astype(np.float64)
+
+    def _visible_over_columns(self, poses: np.ndarray) -> np.ndarray:
+        """(n, N) bool: the yaw turn's FOV, the range and line of sight over the solid
+        grid's column tops, in one kernel call; the last two voxels do not hide a cell,
+        as in :meth:`clear_lines`."""
+        step_m = float(self.nerf.occupancy.cell.min())
+        return self._column_visibility().visible(
+            yaw_turn(poses, self.n_yaws), self.cell_points_m, self.scoring_intrinsics,
+            max_range_m=self.detection_range_m, tolerance_m=2.0 * step_m)
+
+    def _column_visibility(self) -> HeightFieldVisibility:
+        """The kernel over the column tops of the solid grid, rebuilt when the grid is
+        (after new images)."""
+        solid = self._solid_grid()
+        if self._columns is None or self._columns[0] is not solid:
+            grid = self.nerf.occupancy
+            lo, cell = grid.lo.cpu().numpy(), grid.cell.cpu().numpy()
+            tops = ColumnTops((float(lo[0]), float(lo[1])), (float(cell[0]), float(cell[1])),
+                              grid.column_tops_m(solid))
+            self._columns = (solid, HeightFieldVisibility(tops))
+        return self._columns[1]
 
     def _in_fov_turn(self, poses: np.ndarray) -> np.ndarray:
         turned = yaw_turn(poses, self.n_yaws)
@@ -243,4 +279,5 @@ def nerf_belief_for(config, city) -> NerfBelief:
             Intrinsics(config.width_px, config.height_px, config.hfov_deg),
             city.scene.target_size_m,
         )[1],
+        visibility=config.visibility,
     )

@@ -106,6 +106,19 @@ class OccupancyGrid:
             grown.narrow(axis, 0, n - 1).logical_or_(src.narrow(axis, 1, n - 1))
         return grown.reshape(-1)
 
+    def column_tops_m(self, cells: torch.Tensor) -> np.ndarray:
+        """(ny, nx) float64: for each (x, y) column of the flat cell mask ``cells``, the
+        top of its highest marked cell (m); the bottom of the box where none is marked.
+        Collapses the mask into a 2.5-D height field (all below a column's top solid)."""
+        nx, ny, nz = (int(d) for d in self.dims)
+        column = cells.view(nz, ny, nx)
+        any_marked = column.any(dim=0)
+        # index of the highest marked cell: the first marked one counted from the top
+        highest = nz - 1 - column.flip(0).to(torch.uint8).argmax(dim=0)
+        lo_z, cell_z = float(self.lo[2]), float(self.cell[2])
+        tops = lo_z + (highest + 1).double() * cell_z
+        return torch.where(any_marked, tops, torch.full_like(tops, lo_z)).cpu().numpy()
+
     def query_fine(self, points_m: torch.Tensor) -> torch.Tensor:
         flat, inside = self.cell_index(points_m)
         return self.fine[flat] & inside

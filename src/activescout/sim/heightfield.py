@@ -31,6 +31,8 @@ agreement of the two and with per-cell ray casts on the bundled cities.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numba import njit, prange
 
@@ -52,12 +54,26 @@ def block_max(top_m: np.ndarray, block: int = BLOCK_TEXELS) -> np.ndarray:
     return pad.reshape(r // block, block, c // block, block).max(axis=(1, 3))
 
 
-class HeightFieldVisibility:
-    """Line of sight over a :class:`HeightField`, with the frustum and range tests."""
+@dataclass(frozen=True)
+class ColumnTops:
+    """A height field on a raster whose texels may be rectangular: the top of what is
+    solid in each (x, y) column of a voxel grid (a NeRF's observed surfaces), as
+    :class:`~activescout.maps.city.HeightField` is for the city's buildings."""
 
-    def __init__(self, heights: HeightField, block: int = BLOCK_TEXELS):
+    origin_m: tuple[float, float]
+    resolution_m: tuple[float, float]  # texel size along x, along y
+    top_m: np.ndarray  # (rows along y, cols along x)
+
+
+class HeightFieldVisibility:
+    """Line of sight over a height field (a :class:`HeightField`, square texels, or
+    :class:`ColumnTops`), with the frustum and range tests."""
+
+    def __init__(self, heights: HeightField | ColumnTops, block: int = BLOCK_TEXELS):
         self.heights = heights
         self.block = int(block)
+        self._resolution_xy = np.broadcast_to(
+            np.asarray(heights.resolution_m, dtype=np.float64), (2,))
         self._top = np.ascontiguousarray(heights.top_m, dtype=np.float64)
         self._blocks = np.ascontiguousarray(block_max(self._top, self.block))
 
@@ -79,18 +95,19 @@ class HeightFieldVisibility:
         positions = np.ascontiguousarray(poses[:, 0, :3])
         points_m = np.ascontiguousarray(points_m, dtype=np.float64).reshape(-1, 3)
         x0, y0 = self.heights.origin_m
+        rx, ry = self._resolution_xy
         camera = np.array([intrinsics.focal_px, intrinsics.cx_px, intrinsics.cy_px,
                            intrinsics.width_px, intrinsics.height_px], dtype=np.float64)
         out = np.zeros((len(positions), len(points_m)), dtype=bool)
         if len(positions) and len(points_m):
-            _visible(self._top, self._blocks, self.block, float(x0), float(y0),
-                     float(self.heights.resolution_m), positions, rotations, points_m,
-                     camera, float(max_range_m), float(tolerance_m), out)
+            _visible(self._top, self._blocks, self.block, float(x0), float(y0), float(rx),
+                     float(ry), positions, rotations, points_m, camera, float(max_range_m),
+                     float(tolerance_m), out)
         return out
 
 
 @njit(parallel=True, **_FLAGS)
-def _visible(top, blocks, block, x0, y0, res, positions, rotations, points, camera,
+def _visible(top, blocks, block, x0, y0, rx, ry, positions, rotations, points, camera,
              max_range, tolerance, out):
     """``out[p, n]``: point n in view of a heading of position p, in range, in sight."""
     focal, cx, cy, width, height = camera[0], camera[1], camera[2], camera[3], camera[4]
@@ -105,7 +122,7 @@ def _visible(top, blocks, block, x0, y0, res, positions, rotations, points, came
                 continue
             if not _in_any_view(rotations[p], dx, dy, dz, focal, cx, cy, width, height):
                 continue
-            out[p, n] = _line_clear(top, blocks, block, x0, y0, res, points[n, 0],
+            out[p, n] = _line_clear(top, blocks, block, x0, y0, rx, ry, points[n, 0],
                                     points[n, 1], points[n, 2], ax, ay, az, dist, tolerance)
 
 
@@ -181,11 +198,11 @@ def _march(grid, gx, gy, ddx, ddy, z0, ddz, t0, t1):
 
 
 @njit(**_FLAGS)
-def _line_clear(top, blocks, block, x0, y0, res, bx, by, bz, ax, ay, az, dist, tolerance):
+def _line_clear(top, blocks, block, x0, y0, rx, ry, bx, by, bz, ax, ay, az, dist, tolerance):
     """No texel of ``top`` above the segment from point b to camera a, but within
     ``tolerance`` of b. Blocks of ``blocks`` the segment stays above are skipped."""
-    gx, gy = (bx - x0) / res, (by - y0) / res  # texels, from the point
-    ddx, ddy, ddz = (ax - bx) / res, (ay - by) / res, az - bz
+    gx, gy = (bx - x0) / rx, (by - y0) / ry  # texels, from the point
+    ddx, ddy, ddz = (ax - bx) / rx, (ay - by) / ry, az - bz
     t0 = min(1.0, tolerance / dist) if dist > 0.0 else 1.0
     rows, cols = top.shape
     t0, t1 = _clip(gx, ddx, cols, t0, 1.0)
@@ -202,4 +219,4 @@ def _line_clear(top, blocks, block, x0, y0, res, bx, by, bz, ax, ay, az, dist, t
     return True
 
 
-__all__ = ["BLOCK_TEXELS", "HeightFieldVisibility", "block_max"]
+__all__ = ["BLOCK_TEXELS", "ColumnTops", "HeightFieldVisibility", "block_max"]

@@ -1,0 +1,103 @@
+"""The NeRF belief's visibility: line of sight over the column tops of its surface grid
+(the height-field kernel) against the reference voxel march through the 3-D grid."""
+
+import numpy as np
+import pytest
+import torch
+
+from activescout.belief.nerf import NerfBelief, nerf_belief_for
+from activescout.camera import Intrinsics
+from activescout.episode.config import EpisodeConfig
+from activescout.maps.synthetic import box_city
+from activescout.nerf import NerfEnsemble, city_scene_box, get_profile
+from activescout.nerf.occupancy import OccupancyGrid
+
+BOXES = [
+    (-30.0, -20.0, 0.0, 20.0, 40.0),
+    (20.0, -40.0, 50.0, -10.0, 25.0),
+    (10.0, 20.0, 40.0, 50.0, 60.0),
+]
+SCORING = Intrinsics(12, 12)
+
+
+@pytest.fixture(scope="module")
+def city():
+    return box_city(BOXES, extent_m=100.0, cells=20, altitude_cap_m=80.0)
+
+
+def _views(rng, n):
+    """Poses on a ring around the boxes, looking in and down."""
+    angle = rng.uniform(0.0, 2 * np.pi, n)
+    radius = rng.uniform(60.0, 90.0, n)
+    yaw = np.rad2deg(angle) + 180.0 + rng.uniform(-30.0, 30.0, n)
+    return np.column_stack([radius * np.cos(angle), radius * np.sin(angle),
+                            rng.uniform(40.0, 75.0, n), yaw, np.full(n, -35.0)])
+
+
+@pytest.fixture(scope="module")
+def observed(city):
+    """A NeRF that has seen 12 images of the boxes (visibility needs no training: it
+    reads the surfaces the depth images mark) and 100 candidate poses over the city."""
+    from activescout.sim import World
+
+    world = World(city, Intrinsics(64, 64))
+    nerf = NerfEnsemble(city_scene_box(city), get_profile("tiny"), seed=3, map_name="boxes")
+    rng = np.random.default_rng(0)
+    for pose in _views(rng, 12):
+        nerf.observe(*world.render(pose), pose)
+    poses = np.column_stack([rng.uniform(-90, 90, 100), rng.uniform(-90, 90, 100),
+                             rng.uniform(30, 80, 100), rng.uniform(-180, 180, 100),
+                             np.full(100, -35.0)])
+    return nerf, poses
+
+
+def _belief(city, nerf, visibility):
+    return NerfBelief(nerf, city.scene, city.grid, steps_per_phase=0,
+                      scoring_intrinsics=SCORING, visibility=visibility)
+
+
+def test_column_tops_are_the_top_of_each_columns_highest_marked_cell():
+    grid = OccupancyGrid(np.array([0.0, 0.0, -2.0]), np.array([3.0, 2.0, 4.0]), 1.0, 2, 1.0,
+                         0.9, torch.device("cpu"))  # 3 x 2 x 6 cells of 1 m
+    marked = torch.zeros((6, 2, 3), dtype=torch.bool)  # (z, y, x)
+    marked[0, 0, 0] = marked[3, 0, 0] = True  # x 0, y 0: two cells, the higher is z 1-2
+    marked[5, 1, 2] = True  # x 2, y 1: the top layer, 3-4 m
+    tops = grid.column_tops_m(marked.reshape(-1))
+    np.testing.assert_allclose(tops, [[2.0, -2.0, -2.0], [-2.0, -2.0, 4.0]])  # rows along y
+
+
+def test_column_tops_agree_with_the_exact_voxel_march(city, observed):
+    nerf, poses = observed
+    columns, march = _belief(city, nerf, "heightfield"), _belief(city, nerf, "render")
+    in_view = march._in_fov_turn(poses)
+    ours = columns.visible_cells_turn(poses) > 0
+    # the march from the exact positions (the belief's own snaps them to 20 m)
+    exact = in_view & march.clear_lines(poses[:, :3], march.cell_points_m, in_view)
+    assert 0.3 < exact[in_view].mean() < 0.7  # both outcomes are common
+    assert not (ours & ~in_view).any()
+    # all below a column's top is solid, so the columns never see what the march hides
+    # and hide only the space under observed surfaces that no camera saw into
+    assert (ours & ~exact).sum() <= 0.001 * in_view.sum()
+    assert (ours == exact)[in_view].mean() >= 0.98  # 98.9 % on this scene
+    snapped = march.visible_cells_turn(poses) > 0
+    assert (ours == snapped)[in_view].mean() >= 0.95  # 96.1 %
+
+
+def test_the_columns_follow_new_images(city, observed):
+    nerf, poses = observed
+    blind = NerfEnsemble(city_scene_box(city), get_profile("tiny"), seed=3, map_name="boxes")
+    belief = _belief(city, blind, "heightfield")
+    in_view = belief._in_fov_turn(poses[:5])
+    np.testing.assert_array_equal(belief.visible_cells_turn(poses[:5]) > 0, in_view)
+    grid = nerf.occupancy  # the other NeRF's surfaces, marked as new images would
+    surface = grid.lo + (grid.cell_ijk(torch.nonzero(grid.surface).squeeze(1)) + 0.5) * grid.cell
+    blind.occupancy.mark(torch.zeros(0, 3), surface)
+    assert (belief.visible_cells_turn(poses[:5]) > 0).sum() < in_view.sum()
+
+
+def test_the_episode_config_picks_the_nerf_beliefs_visibility(city):
+    config = EpisodeConfig(policy="nerf-mi", nerf_profile="tiny", precision="fp32")
+    assert nerf_belief_for(config, city).visibility == "heightfield"
+    assert nerf_belief_for(config.override(visibility="render"), city).visibility == "render"
+    with pytest.raises(ValueError, match="unknown visibility 'voxels'"):
+        _belief(city, nerf_belief_for(config, city).nerf, "voxels")
