@@ -11,6 +11,7 @@
     python bench/bench_nerf.py --device cuda --profile paper --phase-steps 4000
     python bench/bench_nerf.py --part occupancy --threads 1   # seen-space marking
     python bench/bench_nerf.py --part kernels --threads 1     # CPU kernels vs torch
+    python bench/bench_nerf.py --part episode                 # a growing buffer vs the survey
 
 Throughput: the same survey images, sampler, renderer, loss and MLP (2 x 128) for each
 encoding; the baseline is a pure-torch hash grid (a Python loop over 16 levels and 8
@@ -27,6 +28,9 @@ With 2 or more threads the bench runs the members' passes side by side
 "members in turn" is cpu-fast with them one after the other on all the threads.
 Kernels: each fused CPU kernel of nerf/kernels.py against the torch expression it
 replaces (which other devices run), on one cpu-fast member's batch of a survey step.
+Episode: the episode's NeRF (built as an episode builds it) trained phase by phase while
+its buffer grows to an episode's 1230 images, against the same config's throughput on
+the survey in the same run (the ratio; see episode_part).
 Quality: phase 1 trains on the 30-image survey (camera at 150 m, a full yaw turn, pitch
 around -45 deg), phase 2 adds more views; after each phase (and at a few times inside
 it) the PSNR of the ensemble-mean colour on the 20 most recent images,
@@ -153,6 +157,110 @@ def throughput(city, images, device: str, steps: int, rounds: int, seed: int,
     for name, stats in best.items():
         print(f"ratio {name:30s} {stats['samples_per_s'] / ref['samples_per_s']:6.1f}x "
               f"samples/s, {stats['rays_per_s'] / ref['rays_per_s']:6.1f}x rays/s")
+
+
+def waypoint_turns(city, rng: np.random.Generator, n: int) -> np.ndarray:
+    """``n`` views as a flight's planning steps take them: yaw turns of 10 headings at
+    random free waypoints over the filter grid, at the waypoint altitudes, pitch around
+    -35 deg."""
+    scene, poses = city.scene, []
+    while len(poses) < n:
+        x, y = rng.uniform(*scene.grid_x_m), rng.uniform(*scene.grid_y_m)
+        at = free_position_near(city, np.array([x, y, rng.uniform(*scene.waypoint_altitude_m)]))
+        yaw = np.arange(10) * 36.0 + rng.uniform(0.0, 36.0)
+        pitch = -35.0 + rng.uniform(-5.0, 5.0, 10)
+        poses += [np.array([*at, yaw[i], pitch[i]]) for i in range(10)]
+    return np.stack(poses[:n])
+
+
+def episode_part(city, world, args) -> None:
+    """The episode's training steps against the throughput row, in one run.
+
+    The NeRF is built as an episode builds it (``belief.nerf.nerf_belief_for`` of an
+    ``EpisodeConfig`` with this profile, precision and device: the same rays, samples,
+    free-space loss, occupancy refresh). Its buffer grows from the 30-image survey to
+    ``--episode-images`` in ``--episode-phases`` phases of ``--episode-steps`` training
+    steps (default the profile's steps per phase; an episode runs 40 phases of 30
+    images). ``--episode-views`` distinct views (waypoint yaw turns) are rendered and
+    replayed in turn to fill the buffer: the buffer has its full size, the occupancy grid
+    what those views saw. The throughput row is the same config on the survey only, best
+    of ``--rounds`` rounds of ``--throughput-steps`` steps, one round before each phase
+    so that both see the same load."""
+    from activescout.belief.nerf import nerf_belief_for
+    from activescout.episode.config import EpisodeConfig
+
+    config = EpisodeConfig(map=city.name, policy="nerf-mi", nerf_profile=args.profile,
+                           precision=args.precision, device=args.device, seed=args.seed)
+    survey_images = capture(world, survey(city, np.random.default_rng(args.seed)))
+    t0 = time.perf_counter()
+    views = capture(world, waypoint_turns(city, np.random.default_rng(args.seed + 1),
+                                          args.episode_views))
+    render_s = time.perf_counter() - t0
+    reference = nerf_belief_for(config, city).nerf
+    belief = nerf_belief_for(config, city)
+    nerf, steps = belief.nerf, args.episode_steps or belief.steps_per_phase
+    for target in (reference, nerf):
+        for rgb, depth, pose in survey_images:
+            target.observe(rgb, depth, pose)
+        target.train(2)  # warm-up (allocations, first optimiser state)
+    per_phase = max(1, -(-(args.episode_images - nerf.n_images) // args.episode_phases))
+    print(f"\n== episode replay: {config.nerf_profile}, MLP "
+          f"{'bf16' if nerf.cfg.trainer.bf16 else 'fp32'}, "
+          f"{nerf.cfg.trainer.rays_per_batch} rays per member and step, free-space weight "
+          f"{nerf.cfg.trainer.free_space_weight}, torch threads {torch.get_num_threads()}, "
+          f"load average {os.getloadavg()[0]:.1f}; {len(views)} distinct views rendered in "
+          f"{render_s:.1f} s, replayed to {args.episode_images} images, {per_phase} per "
+          f"phase, {steps} steps per phase ==")
+    rows = []  # per phase: (throughput wall ms, cpu ms; episode wall ms, cpu ms) per step
+    for phase in range(args.episode_phases):
+        wall, cpu = timed(reference.train, args.throughput_steps)
+        added = 0
+        while added < per_phase and nerf.n_images < args.episode_images:
+            rgb, depth, pose = views[(nerf.n_images - len(survey_images)) % len(views)]
+            if nerf.n_images - len(survey_images) < len(views):
+                nerf.observe(rgb, depth, pose)
+            else:  # a view seen before: its occupancy marks are already there
+                counts = nerf.rng.poisson(1.0, size=nerf.members)
+                nerf.buffer.append(rgb, depth.astype(np.float32), pose, counts)
+                nerf.occupancy._forget_derived()  # the refresh new images cause
+            added += 1
+        ep_wall, ep_cpu = timed(nerf.train, steps)
+        rows.append((wall / args.throughput_steps, cpu / args.throughput_steps,
+                     ep_wall / steps, ep_cpu / steps))
+        t, tc, e, ec = (x * 1e3 for x in rows[-1])
+        line = (f"  phase {phase + 1}: {nerf.n_images:5d} images, {e:7.1f} ms/step ({ec:7.1f} "
+                f"ms CPU); the throughput round before it {t:7.1f} ms/step ({tc:7.1f} ms CPU): "
+                f"{e / t:.2f}x wall, {ec / tc:.2f}x CPU")
+        if args.episode_psnr:
+            t0 = time.perf_counter()
+            sampled = nerf.psnr(20, pixels=belief_psnr_pixels())
+            sampled_s = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            whole = nerf.psnr(20)
+            line += (f"; PSNR of the 20 newest: {sampled:.2f} dB on {belief_psnr_pixels()} "
+                     f"pixels each ({sampled_s:.1f} s), {whole:.2f} dB whole "
+                     f"({time.perf_counter() - t0:.1f} s)")
+        print(line)
+    t, tc, e, ec = (np.array(col) * 1e3 for col in zip(*rows, strict=True))
+    print(f"throughput row (survey): best round {t.min():.1f} ms/step, mean {t.mean():.1f} "
+          f"({tc.mean():.1f} ms CPU)")
+    print(f"episode replay (mean over {len(rows) * steps} steps): {e.mean():.1f} ms/step "
+          f"({ec.mean():.1f} ms CPU)")
+    print(f"ratio episode / throughput: {e.mean() / t.mean():.2f}x wall, "
+          f"{ec.mean() / tc.mean():.2f}x CPU (against the best round: {e.mean() / t.min():.2f}x)")
+
+
+def timed(train, steps: int) -> tuple[float, float]:
+    """Wall and CPU seconds (this process, every thread) of ``train(steps)``."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    train(steps)
+    return time.perf_counter() - wall, time.process_time() - cpu
+
+
+def belief_psnr_pixels() -> int:
+    from activescout.belief.nerf import PSNR_PIXELS
+
+    return PSNR_PIXELS
 
 
 def occupancy(city, images, device: str) -> None:
@@ -311,7 +419,8 @@ def quality(city, world, rng, args) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--part", choices=["all", "throughput", "quality", "occupancy", "kernels"],
+    ap.add_argument("--part", choices=["all", "throughput", "quality", "occupancy", "kernels",
+                                       "episode"],
                     default="all")
     ap.add_argument("--map", default="philly_cc")
     ap.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
@@ -339,6 +448,17 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--precision", choices=precision.PRECISIONS, default="auto",
                     help="the MLP's dtype in every throughput row but the baseline (fp32) and "
                          "the two cpu-fast rows of each precision), and of the quality part")
+    ap.add_argument("--episode-images", type=int, default=1230,
+                    help="the episode part's final buffer (an episode's: 30 + 40 x 30)")
+    ap.add_argument("--episode-phases", type=int, default=4)
+    ap.add_argument("--episode-steps", type=int, default=0,
+                    help="training steps per phase of the episode part (0: the profile's)")
+    ap.add_argument("--episode-views", type=int, default=120,
+                    help="distinct views rendered for the episode part, replayed in turn")
+    ap.add_argument("--episode-psnr", action="store_true",
+                    help="after each phase of the episode part also the PSNR of the 20 "
+                         "newest images, on the belief's sampled pixels and whole (20 whole "
+                         "320 px renders: many minutes a phase on 2 cores)")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     threads = args.threads or len(os.sched_getaffinity(0))
@@ -366,6 +486,8 @@ def main(argv: list[str] | None = None) -> None:
                   args.device)
     if args.part in ("all", "quality"):
         quality(city, world, rng, args)
+    if args.part == "episode":
+        episode_part(city, World(city, Intrinsics(320, 320, cfg.hfov_deg)), args)
 
 
 if __name__ == "__main__":
