@@ -7,7 +7,7 @@ import json
 import pytest
 import torch
 
-from activescout.belief.nerf import nerf_belief_for
+from activescout.belief.factory import nerf_belief
 from activescout.episode.config import EpisodeConfig
 from activescout.errors import UserError
 from activescout.nerf import get_profile, precision
@@ -107,7 +107,7 @@ def test_the_belief_trains_in_the_resolved_precision(small_city, monkeypatch, ca
     for setting, bf16 in (("auto", False), ("bf16", True), ("fp32", False)):
         config = EpisodeConfig(policy="nerf-mi", nerf_profile="tiny", device="cpu",
                                precision=setting)
-        belief = nerf_belief_for(config, small_city)
+        belief = nerf_belief(config, small_city)
         assert all(f.bf16 is bf16 for f in belief.nerf.fields)
         assert belief.nerf.cfg.trainer.bf16 is bf16
 

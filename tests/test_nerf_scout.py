@@ -78,7 +78,6 @@ def test_free_space_follows_the_nerf(trained_belief):
     open_air_seen = np.array([[-60.0, 0.0, 50.0]])
     assert not belief.is_free(on_seen_wall)[0]
     assert belief.is_free(open_air_seen)[0]
-    assert not belief.segment_free(open_air_seen, np.array([[0.0, 0.0, 20.0]]))[0]
 
 
 @pytest.fixture

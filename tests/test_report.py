@@ -312,7 +312,8 @@ def test_live_sink_streams_an_episode_without_changing_it(sweep, tmp_path, small
 
     from activescout.camera import Intrinsics
     from activescout.episode import runner
-    from activescout.report.live import RerunLiveSink, TeeRecorder
+    from activescout.recording.sink import TeeRecorder
+    from activescout.report.live import RerunLiveSink
 
     config = tiny_episode(policy="gt-mi", seed=1, **SHORT_EPISODE)
     stream = rr.RecordingStream("activescout-test", recording_id="live")

@@ -5,11 +5,14 @@ truth, so swapping the known map for an online NeRF changes nothing else:
 
 - ``visible_cells_turn(poses)``: for each candidate pose, the visibility in [0, 1] of
   every filter cell over the full yaw turn the scout makes there;
-- ``is_free(points)`` / ``segment_free(a, b)``: where the scout may plan to fly;
+- ``is_free(points)``: where the scout may plan to fly;
 - ``scene_information(poses)``: the scene's predictive information terms per pose
   (``rgb``, ``depth``, ``occ``), zero when the scene is known;
 - ``observe(rgb, depth_m, pose)`` and ``update()``: learn from the scout's own images
-  (a no-op for the known map; the NeRF trains in ``update``).
+  (a no-op for the known map; the NeRF trains in ``update``), whose metrics are
+  ``metric_names``.
+
+:func:`activescout.belief.factory.make_belief` builds the one an episode config asks for.
 """
 
 from __future__ import annotations
@@ -26,6 +29,9 @@ class SceneBelief(ABC):
     #: Whether :meth:`observe` learns from the scout's images; a run that neither
     #: learns from them nor records them renders none.
     needs_images: bool = False
+    #: Names of the metrics :meth:`update` returns (the ``belief_*`` columns of
+    #: metrics.csv).
+    metric_names: tuple[str, ...] = ()
 
     @abstractmethod
     def visible_cells_turn(self, poses: np.ndarray) -> np.ndarray:
@@ -34,10 +40,6 @@ class SceneBelief(ABC):
     @abstractmethod
     def is_free(self, points_m: np.ndarray) -> np.ndarray:
         """(..., 3) points -> (...) bool: may the scout be there."""
-
-    @abstractmethod
-    def segment_free(self, start_m: np.ndarray, end_m: np.ndarray) -> np.ndarray:
-        """(..., 3) start and end points -> (...) bool: may the scout fly straight between."""
 
     def scene_information(self, poses: np.ndarray) -> dict[str, np.ndarray]:
         """(n, 5) poses -> {term: (n,)} predictive information about the scene (nats)."""
@@ -57,7 +59,7 @@ class SceneBelief(ABC):
         ``depth_m`` rendered at ``pose``, ``occupied_m`` points. Empty for the known map."""
         return {}
 
-    def save(self, folder) -> None:
-        """Write the learned state (a checkpoint) into the run folder; nothing to save for
-        the known map."""
+    def save(self, folder, prefix: str = "") -> None:
+        """Write the learned state (a checkpoint) into the run folder, its file name
+        starting with ``prefix``; nothing to save for the known map."""
         return None

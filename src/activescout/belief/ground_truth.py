@@ -30,6 +30,3 @@ class GroundTruthMap(SceneBelief):
 
     def is_free(self, points_m: np.ndarray) -> np.ndarray:
         return self.world.city.is_free(points_m, clearance_m=CLEARANCE_M)
-
-    def segment_free(self, start_m: np.ndarray, end_m: np.ndarray) -> np.ndarray:
-        return self.world.city.segment_free(start_m, end_m, clearance_m=CLEARANCE_M)

@@ -32,7 +32,6 @@ from activescout.errors import UserError
 from activescout.maps.grid import FilterGrid
 from activescout.maps.scene import SceneParams
 from activescout.nerf import NerfEnsemble, NonFiniteLossError
-from activescout.sensing import sensing_ranges_m
 from activescout.sim.visibility import in_view, within_range
 
 #: Particles closer than this share one occlusion test (their yaw-turn FOV stays exact):
@@ -109,8 +108,8 @@ class NerfBelief(SceneBelief):
         centres = (grid.lo + (grid.cell_ijk(solid) + 0.5) * grid.cell).cpu().numpy()
         return {"rgb": rgb, "depth_m": view["depth_mean"].astype(np.float32), "occupied_m": centres}
 
-    def save(self, folder) -> None:
-        self.nerf.save(Path(folder) / CHECKPOINT, optimizer=False)
+    def save(self, folder, prefix: str = "") -> None:
+        self.nerf.save(Path(folder) / f"{prefix}{CHECKPOINT}", optimizer=False)
 
     # -- scene information --------------------------------------------------------------
     def scene_information(self, poses: np.ndarray) -> dict[str, np.ndarray]:
@@ -202,45 +201,10 @@ class NerfBelief(SceneBelief):
         z = points_m[..., 2]
         return empty & (z >= CLEARANCE_M) & (z <= self.scene.altitude_cap_m)
 
-    def segment_free(self, start_m: np.ndarray, end_m: np.ndarray) -> np.ndarray:
-        start_m, end_m = np.broadcast_arrays(np.asarray(start_m, float), np.asarray(end_m, float))
-        longest = float(np.max(np.linalg.norm(end_m - start_m, axis=-1), initial=0.0))
-        step_m = 0.5 * float(self.nerf.occupancy.cell.min())
-        t = np.linspace(0.0, 1.0, max(2, int(np.ceil(longest / step_m)) + 1))
-        samples = start_m[..., None, :] + t[:, None] * (end_m - start_m)[..., None, :]
-        return np.all(self.is_free(samples), axis=-1)
-
 
 def nerf_belief_for(config, city) -> NerfBelief:
-    """The NeRF belief an episode config asks for (profile, precision, steps, device,
-    seed)."""
-    from activescout.nerf import city_scene_box, get_profile
-    from activescout.nerf.config import with_precision
-    from activescout.nerf.precision import resolve
+    """The NeRF belief an episode config asks for: that of
+    :func:`activescout.belief.factory.nerf_belief`."""
+    from activescout.belief.factory import nerf_belief
 
-    device = config.device
-    if device == "auto":
-        device = "cuda" if torch.cuda.is_available() else "cpu"
-    profile = with_precision(get_profile(config.nerf_profile), resolve(config.precision, device))
-    nerf = NerfEnsemble(
-        city_scene_box(city), profile, device=device, seed=config.seed, map_name=city.name
-    )
-    steps = config.nerf_steps or profile.steps_per_phase
-    scoring = Intrinsics(config.scoring_px, config.scoring_px, config.hfov_deg)
-    snapshot = Intrinsics(config.nerf_render_px, config.nerf_render_px, config.hfov_deg)
-    return NerfBelief(
-        nerf,
-        city.scene,
-        city.grid,
-        steps,
-        scoring,
-        config.n_yaws,
-        snapshot_intrinsics=snapshot,
-        detection_range_m=sensing_ranges_m(
-            config.detect_rule,
-            config.detect_range_m,
-            config.seen_range_m,
-            Intrinsics(config.width_px, config.height_px, config.hfov_deg),
-            city.scene.target_size_m,
-        )[1],
-    )
+    return nerf_belief(config, city)

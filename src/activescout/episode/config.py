@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from activescout.camera import Intrinsics
 from activescout.episode.survey import SURVEYS
 from activescout.errors import UserError
 from activescout.planning.choose import CHOICE_RULES
@@ -238,6 +239,18 @@ class EpisodeConfig:
     @property
     def total_steps(self) -> int:
         return self.survey_images + self.planning_steps * self.control_steps
+
+    @property
+    def camera_intrinsics(self) -> Intrinsics:
+        """The scout camera's: what it renders and records."""
+        return Intrinsics(self.width_px, self.height_px, self.hfov_deg)
+
+    def visibility_intrinsics(self, simulator_default: Intrinsics) -> Intrinsics:
+        """Of the depth renders that decide which cells a view sees (detections, seen
+        cells, the known map's visibility): ``visibility_px`` wide, else the simulator's."""
+        if self.visibility_px:
+            return self.camera_intrinsics.scaled(self.visibility_px)
+        return simulator_default
 
     def resolved(self) -> EpisodeConfig:
         """This config with "the profile's" (0) NeRF steps and the "auto" precision spelled

@@ -20,16 +20,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from activescout.belief.base import SceneBelief
-from activescout.belief.ground_truth import GroundTruthMap
-from activescout.camera import Intrinsics
 from activescout.episode.config import EpisodeConfig
-from activescout.episode.recorder import EpisodeRecorder
 from activescout.episode.survey import free_position_near, reference_survey_poses, survey_poses
 from activescout.maps import CityMap
 from activescout.planning.objectives import OBJECTIVES
 from activescout.planning.planner import Plan, ScoutPlanner
 from activescout.planning.trajectory import plan_trajectory, reference_camera_sweep
 from activescout.recording.metrics import tracking_errors_m
+from activescout.recording.sink import ControlStep, Recorder
 from activescout.sim import World
 from activescout.targets import SeenBuffer, TargetPolicy, make_target_policy
 from activescout.tracking import ESTIMATORS, MultiTargetTracker, make_kernel
@@ -49,32 +47,23 @@ class EpisodeState:
 
 
 class Episode:
+    """One episode of ``config`` in the simulator ``world`` (see :func:`world_for`), the
+    scout planning over ``belief`` (see :func:`activescout.belief.factory.make_belief`)."""
+
     def __init__(
         self,
         config: EpisodeConfig,
-        city: CityMap,
-        recorder: EpisodeRecorder,
-        belief: SceneBelief | None = None,
+        world: World,
+        belief: SceneBelief,
+        recorder: Recorder,
         progress: ProgressFn | None = None,
     ) -> None:
         self.config = config
-        self.city = city
+        self.world = world
+        self.city = city = world.city
         self.rng = np.random.default_rng(config.seed)
-        self.intrinsics = Intrinsics(config.width_px, config.height_px, config.hfov_deg)
-        self.world = World(
-            city,
-            self.intrinsics,
-            detect_rule=config.detect_rule,
-            detect_range_m=config.detect_range_m,
-            seen_range_m=config.seen_range_m,
-        )
-        vis = (
-            self.intrinsics.scaled(config.visibility_px)
-            if config.visibility_px
-            else self.world.visibility_intrinsics
-        )
-        self.visibility_intrinsics = vis
-        self.belief = belief or GroundTruthMap(self.world, vis, config.n_yaws)
+        self.visibility_intrinsics = config.visibility_intrinsics(world.visibility_intrinsics)
+        self.belief = belief
         self.tracker = MultiTargetTracker(
             city.grid,
             make_kernel(config.kernel),
@@ -175,7 +164,7 @@ class Episode:
         }
         estimates_m, errors_m = by_estimator[cfg.estimator], errors_by_estimator[cfg.estimator]
         state.errors_m.append(errors_m)
-        self.recorder.control_step(
+        self.recorder.control_step(ControlStep(
             step=state.step,
             planning_step=state.planning_step,
             pose=pose,
@@ -184,14 +173,15 @@ class Episode:
             true_m=true_m,
             estimates_m=estimates_m,
             errors_m=errors_m,
-            estimates_by_estimator=by_estimator,
-            errors_by_estimator=errors_by_estimator,
             detections=detections,
             visible=visible,
-            tracker=self.tracker,
+            filter_weights=self.tracker.filter_weights(),
+            filter_target_ids=self.tracker.row_target_ids,
             seen_fraction=float(self.seen.mask[self.city.grid.free].mean()),
             timings=timer.seconds,
-        )
+            estimates_by_estimator=by_estimator,
+            errors_by_estimator=errors_by_estimator,
+        ))
         state.step += 1
         if self.progress:
             self.progress(state.step, cfg.total_steps, float(errors_m.mean()))
@@ -254,6 +244,17 @@ class Episode:
                 "buildings; the scout held position instead",
             )
         return poses
+
+
+def world_for(config: EpisodeConfig, city: CityMap) -> World:
+    """The simulator of an episode of ``config`` in ``city``."""
+    return World(
+        city,
+        config.camera_intrinsics,
+        detect_rule=config.detect_rule,
+        detect_range_m=config.detect_range_m,
+        seen_range_m=config.seen_range_m,
+    )
 
 
 def target_policy_for(config: EpisodeConfig) -> TargetPolicy:

@@ -7,8 +7,10 @@ import time
 import numpy as np
 
 from activescout.camera import POSE_FIELDS
+from activescout.recording import topics
 from activescout.recording.mcap_log import EpisodeLog
 from activescout.recording.run_folder import CsvTable
+from activescout.recording.sink import ControlStep
 
 PLAN_PHASES = (
     "belief_update", "visibility", "scene_scoring", "planning", "trajectory", "snapshot"
@@ -29,6 +31,9 @@ def _estimator_columns(estimates: dict, errors: dict) -> dict:
 
 
 class EpisodeRecorder:
+    """The run folder's :class:`~activescout.recording.sink.Recorder`: ``episode.mcap``,
+    ``metrics.csv`` (a row per control step) and ``planning.csv`` (a row per candidate)."""
+
     def __init__(
         self,
         log: EpisodeLog,
@@ -55,54 +60,36 @@ class EpisodeRecorder:
         self._pending_planning = dict(self._blank_planning)
         self._belief_names = belief_metrics
 
-    def control_step(
-        self,
-        *,
-        step,
-        planning_step,
-        pose,
-        rgb,
-        depth_m,
-        true_m,
-        estimates_m,
-        errors_m,
-        detections,
-        visible,
-        tracker,
-        seen_fraction,
-        timings,
-        estimates_by_estimator=None,
-        errors_by_estimator=None,
-    ) -> None:
+    def control_step(self, record: ControlStep) -> None:
         t0 = time.perf_counter()
+        r, step = record, record.step
         if self.record_images:
-            self.log.camera(step, pose, rgb, depth_m)
+            self.log.camera(step, r.pose, r.rgb, r.depth_m)
         else:
-            self.log.transform(step, pose)
-        ids = np.arange(len(true_m), dtype=np.float32)
-        self.log.points("/targets/true", step, true_m, {"target": ids})
-        est = np.column_stack([estimates_m, np.full(len(estimates_m), self.target_altitude_m)])
-        self.log.points("/targets/estimate", step, est, {"target": ids})
-        self._filters(step, tracker)
-        seen = self.grid.points_at(0.5)[np.asarray(visible, dtype=bool)]
-        self.log.points("/tracking/visible_cells", step, seen)
+            self.log.transform(step, r.pose)
+        ids = np.arange(len(r.true_m), dtype=np.float32)
+        self.log.points(topics.TARGETS_TRUE, step, r.true_m, {"target": ids})
+        est = np.column_stack([r.estimates_m,
+                               np.full(len(r.estimates_m), self.target_altitude_m)])
+        self.log.points(topics.TARGETS_ESTIMATE, step, est, {"target": ids})
+        self._filters(step, r.filter_weights, r.filter_target_ids)
+        seen = self.grid.points_at(0.5)[np.asarray(r.visible, dtype=bool)]
+        self.log.points(topics.VISIBLE_CELLS, step, seen)
         self.log.end_step()
-        timings = {**timings, "recording": time.perf_counter() - t0}
-        row = self._row(step, planning_step, pose, true_m, estimates_m, errors_m, detections,
-                        seen_fraction, timings)
-        row.update(_estimator_columns(estimates_by_estimator or {}, errors_by_estimator or {}))
+        timings = {**r.timings, "recording": time.perf_counter() - t0}
+        row = self._row(r, timings)
+        row.update(_estimator_columns(r.estimates_by_estimator, r.errors_by_estimator))
         self.metrics.write(row)
         self.steps_done = step + 1
 
-    def _filters(self, step: int, tracker) -> None:
-        weights = tracker.filter_weights()
+    def _filters(self, step: int, weights: np.ndarray, row_target_ids) -> None:
         keep = weights >= FILTER_FLOOR * weights.max(axis=1, keepdims=True)
         rows, cells = np.nonzero(keep)
         xyz = self.grid.points_at(0.0)[cells]
-        ids = [-1 if i is None else i for i in tracker.row_target_ids]  # -1: the spare
+        ids = [-1 if i is None else i for i in row_target_ids]  # -1: the spare
         target_ids = np.asarray(ids, dtype=np.float32)[rows]
         self.log.points(
-            "/tracking/filters",
+            topics.FILTERS,
             step,
             xyz,
             {
@@ -112,15 +99,15 @@ class EpisodeRecorder:
             },
         )
 
-    def _row(self, step, planning_step, pose, true_m, estimates_m, errors_m, detections,
-             seen_fraction, timings) -> dict:
+    def _row(self, r: ControlStep, timings: dict[str, float]) -> dict:
+        step, planning_step = r.step, r.planning_step
         row = {
             "step": step,
             "planning_step": planning_step,
             "phase": "survey" if planning_step < 0 else "plan",
         }
-        row.update({name: float(v) for name, v in zip(POSE_FIELDS, pose, strict=True)})
-        for i, (t, e, err) in enumerate(zip(true_m, estimates_m, errors_m, strict=True)):
+        row.update({name: float(v) for name, v in zip(POSE_FIELDS, r.pose, strict=True)})
+        for i, (t, e, err) in enumerate(zip(r.true_m, r.estimates_m, r.errors_m, strict=True)):
             row.update(
                 {
                     f"true_x_{i}": t[0],
@@ -130,9 +117,9 @@ class EpisodeRecorder:
                     f"error_m_{i}": err,
                 }
             )
-        row["mean_error_m"] = float(np.mean(errors_m))
-        row["detected"] = " ".join(str(d.target_index) for d in detections)
-        row["seen_fraction"] = seen_fraction
+        row["mean_error_m"] = float(np.mean(r.errors_m))
+        row["detected"] = " ".join(str(d.target_index) for d in r.detections)
+        row["seen_fraction"] = r.seen_fraction
         row.update({f"time_{k}_s": timings.get(k, 0.0) for k in STEP_PHASES})
         row.update(self._pending_planning)
         self._pending_planning = dict(self._blank_planning)
@@ -143,7 +130,7 @@ class EpisodeRecorder:
         particles = plan.particles.reshape(-1, 5)
         candidate = np.repeat(np.arange(w), p).astype(np.float32)
         self.log.points(
-            "/planner/candidates",
+            topics.CANDIDATES,
             step,
             particles[:, :3],
             {
@@ -152,8 +139,8 @@ class EpisodeRecorder:
                 "chosen": (candidate == plan.chosen).astype(np.float32),
             },
         )
-        self.log.points("/planner/goal", step, plan.goal[None, :3])
-        self.log.points("/planner/trajectory", step, trajectory.poses[:, :3])
+        self.log.points(topics.GOAL, step, plan.goal[None, :3])
+        self.log.points(topics.TRAJECTORY, step, trajectory.poses[:, :3])
         for message in trajectory.warnings:
             self.warn(step, message)
         for c in range(w):
@@ -180,9 +167,10 @@ class EpisodeRecorder:
     def belief_snapshot(self, step: int, pose: np.ndarray, snapshot: dict) -> None:
         """The belief's view of the scene (NeRF render at the scout's pose, occupancy)."""
         if "rgb" in snapshot:
-            self.log.camera(step, pose, snapshot["rgb"], snapshot["depth_m"], prefix="/nerf")
+            self.log.camera(step, pose, snapshot["rgb"], snapshot["depth_m"],
+                            prefix=topics.NERF_CAMERA)
         if "occupied_m" in snapshot:
-            self.log.points("/nerf/occupied", step, snapshot["occupied_m"])
+            self.log.points(topics.NERF_OCCUPIED, step, snapshot["occupied_m"])
 
     def warn(self, step: int, message: str) -> None:
         self.warnings.append(f"step {step}: {message}")

@@ -8,15 +8,18 @@ from pathlib import Path
 
 import numpy as np
 
-from activescout.camera import DEPTH_KIND, SKY_DEPTH_M, Intrinsics
+from activescout.belief.base import SceneBelief
+from activescout.belief.factory import make_belief
+from activescout.camera import DEPTH_KIND, SKY_DEPTH_M
 from activescout.episode.config import EpisodeConfig
-from activescout.episode.loop import Episode, ProgressFn
+from activescout.episode.loop import Episode, ProgressFn, world_for
 from activescout.episode.recorder import EpisodeRecorder
 from activescout.errors import UserError
 from activescout.maps import CityMap, load_city
 from activescout.recording import run_folder as rf
 from activescout.recording.mcap_log import EpisodeLog
 from activescout.recording.metrics import tracking_error_summary
+from activescout.recording.sink import TeeRecorder
 
 PRETRAIN_PREFIX = "pretrain_"  # the offline variant's pretraining flight, beside the run
 
@@ -39,7 +42,8 @@ def run_episode(
     ``live`` also streams the run to a Rerun viewer (spawned, or at ``live_address``).
     """
     city = city or _load_map(config.map)
-    belief = _belief(config, city)
+    world = world_for(config, city)
+    belief = make_belief(config, world)
     run_dir = rf.prepare_run_dir(run_dir, force)
     rf.write_json(run_dir / rf.CONFIG, _resolved_config(config))
     if config.uses_nerf:
@@ -48,10 +52,10 @@ def run_episode(
         print(describe(_machine(config)), file=sys.stderr)  # the run's first line
     recorder = _recorder(run_dir, "", config, city, belief)
     if live:
-        from activescout.report.live import RerunLiveSink, TeeRecorder  # rerun: on use only
+        from activescout.report.live import RerunLiveSink  # rerun: on use only
 
-        intrinsics = Intrinsics(config.width_px, config.height_px, config.hfov_deg)
-        sink = RerunLiveSink(city, intrinsics, address=live_address, recording_id=run_dir.name)
+        sink = RerunLiveSink(city, config.camera_intrinsics, address=live_address,
+                             recording_id=run_dir.name)
         recorder = TeeRecorder(recorder, sink)
     pre = config.pretrain_config
     offset = pre.total_steps if pre else 0
@@ -59,13 +63,13 @@ def run_episode(
     if progress:
         def main_progress(step: int, total: int, te: float) -> None:
             progress(offset + step, offset + total, te)
-    episode = Episode(config, city, recorder, belief=belief, progress=main_progress)
+    episode = Episode(config, world, belief, recorder, progress=main_progress)
     started, status, error = time.perf_counter(), "failed", ""
     try:
         if pre:
             _pretrain(pre, city, belief, run_dir, progress, offset + config.total_steps)
         episode.run()
-        episode.belief.save(run_dir)
+        belief.save(run_dir)
         status = "complete"
     except KeyboardInterrupt:
         status = "interrupted"
@@ -80,36 +84,34 @@ def run_episode(
     return summary
 
 
-def _recorder(run_dir: Path, prefix: str, config: EpisodeConfig, city: CityMap, belief
-              ) -> EpisodeRecorder:
-    intrinsics = Intrinsics(config.width_px, config.height_px, config.hfov_deg)
+def _recorder(run_dir: Path, prefix: str, config: EpisodeConfig, city: CityMap,
+              belief: SceneBelief) -> EpisodeRecorder:
     return EpisodeRecorder(
-        EpisodeLog(run_dir / f"{prefix}{rf.LOG}", intrinsics),
+        EpisodeLog(run_dir / f"{prefix}{rf.LOG}", config.camera_intrinsics),
         rf.CsvTable(run_dir / f"{prefix}{rf.METRICS}"),
         rf.CsvTable(run_dir / f"{prefix}{rf.PLANNING}"),
         city.grid,
         city.scene.target_altitude_m,
         config.record_images,
-        belief_metrics=getattr(belief, "metric_names", ()),
+        belief_metrics=belief.metric_names,
     )
 
 
-def _pretrain(pre: EpisodeConfig, city: CityMap, belief, run_dir: Path,
+def _pretrain(pre: EpisodeConfig, city: CityMap, belief: SceneBelief, run_dir: Path,
               progress: ProgressFn | None, grand_total: int) -> None:
-    """The offline variant: fly ``pre`` (MI over the same NeRF belief, its own seed) and
-    keep what the NeRF learned. Recorded beside the run as ``pretrain_*`` files (a
-    recording of its own, not a run: reports do not count it); its NeRF is saved as
-    ``pretrain_nerf.pt``."""
-    steps_per_phase = belief.steps_per_phase
-    belief.steps_per_phase = pre.nerf_steps or belief.nerf.cfg.steps_per_phase
-    recorder = _recorder(run_dir, PRETRAIN_PREFIX, pre, city, belief)
+    """The offline variant: fly ``pre`` (MI over the same NeRF, its own seed and training
+    steps per phase) and keep what the NeRF learned. Recorded beside the run as
+    ``pretrain_*`` files (a recording of its own, not a run: reports do not count it);
+    its NeRF is saved as ``pretrain_nerf.pt``."""
+    world = world_for(pre, city)
+    flight = make_belief(pre, world, continues=belief)
+    recorder = _recorder(run_dir, PRETRAIN_PREFIX, pre, city, flight)
     bar = (lambda step, _total, te: progress(step, grand_total, te)) if progress else None
     try:
-        Episode(pre, city, recorder, belief=belief, progress=bar).run()
+        Episode(pre, world, flight, recorder, progress=bar).run()
     finally:
         recorder.close()
-        belief.steps_per_phase = steps_per_phase
-    belief.nerf.save(run_dir / f"{PRETRAIN_PREFIX}nerf.pt", optimizer=False)
+    flight.save(run_dir, prefix=PRETRAIN_PREFIX)
 
 
 def _load_map(name: str) -> CityMap:
@@ -117,14 +119,6 @@ def _load_map(name: str) -> CityMap:
         return load_city(name)
     except KeyError as exc:
         raise UserError(str(exc.args[0])) from exc
-
-
-def _belief(config: EpisodeConfig, city: CityMap):
-    if not config.uses_nerf:
-        return None  # the episode builds the ground-truth belief over its own world
-    from activescout.belief.nerf import nerf_belief_for  # torch: loaded only when used
-
-    return nerf_belief_for(config, city)
 
 
 def _resolved_config(config: EpisodeConfig) -> dict:

@@ -37,6 +37,7 @@ from PIL import Image
 from scipy.spatial.transform import Rotation
 
 from activescout.camera import Intrinsics, pose_to_matrix
+from activescout.recording import topics
 
 STEP_NS = 1_000_000_000  # one control step = one second of simulated time
 WORLD, CAMERA = "world", "camera"
@@ -133,14 +134,14 @@ class EpisodeLog:
         pose: np.ndarray,
         rgb: np.ndarray,
         depth_m: np.ndarray,
-        prefix: str = "/scout/camera",
+        prefix: str = topics.SCOUT_CAMERA,
     ) -> None:
         """RGB (PNG), z-depth (32FC1, metres; 0 = sky); for the scout's own camera also
         its calibration and frame. Other image sources (the NeRF's renders, at their own
         resolution) get a frame of their own so viewers do not project them through the
         scout camera's calibration."""
         stamp = _stamp(step)
-        own_camera = prefix == "/scout/camera"
+        own_camera = prefix == topics.SCOUT_CAMERA
         frame = CAMERA if own_camera else prefix.strip("/").replace("/", "_")
         self.write(
             f"{prefix}/rgb",
@@ -170,7 +171,7 @@ class EpisodeLog:
         c2w = pose_to_matrix(pose) @ GL_TO_OPTICAL
         stamp = _stamp(step)
         self.write(
-            "/tf",
+            topics.TF,
             FrameTransform(
                 timestamp=stamp,
                 parent_frame_id=WORLD,
@@ -181,7 +182,7 @@ class EpisodeLog:
             step,
         )
         self.write(
-            "/scout/pose",
+            topics.SCOUT_POSE,
             PoseInFrame(
                 timestamp=stamp,
                 frame_id=WORLD,
@@ -215,7 +216,7 @@ class EpisodeLog:
 
     def text(self, step: int, message: str, level: int = Log.INFO, name: str = "episode") -> None:
         self.write(
-            "/log", Log(timestamp=_stamp(step), level=level, message=message, name=name), step
+            topics.LOG, Log(timestamp=_stamp(step), level=level, message=message, name=name), step
         )
 
     def _calibration(self, stamp: Timestamp) -> CameraCalibration:

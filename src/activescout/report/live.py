@@ -1,11 +1,12 @@
 """`RerunLiveSink`: the episode streamed to a Rerun viewer while it runs (`run --live`).
 
-It mirrors :class:`activescout.episode.recorder.EpisodeRecorder`'s interface
-(``control_step(**)``, ``planning_step(...)``, ``warn``, ``close``) and logs under the
-entity paths and frames that the MCAP importer gives a recorded run (``/scout/camera/rgb``
-in frame ``camera_image_plane``, ``/tf`` world -> camera, ``/targets/true``, ...), plus the
+It is a :class:`activescout.recording.sink.Recorder`, as the run folder's recorder is,
+and logs under the entity paths and frames that the MCAP importer gives a recorded run
+(the topics of :mod:`activescout.recording.topics`: ``/scout/camera/rgb`` in frame
+``camera_image_plane``, ``/tf`` world -> camera, ``/targets/true``, ...), plus the
 ``/metrics`` scalars of ``activescout view``, so one blueprint (``rerun_view.blueprint``)
-lays out both. :class:`TeeRecorder` puts it next to the episode's own recorder::
+lays out both. :class:`activescout.recording.sink.TeeRecorder` puts it next to the
+episode's own recorder::
 
     recorder = TeeRecorder(recorder, RerunLiveSink(city, intrinsics, address=...))
 
@@ -15,17 +16,15 @@ Logging is asynchronous (the SDK batches and sends from its own thread).
 
 from __future__ import annotations
 
-import contextlib
-
 import numpy as np
 
 from activescout.camera import Intrinsics, pose_to_matrix
+from activescout.recording import topics
 from activescout.recording.mcap_log import GL_TO_OPTICAL, STEP_NS
+from activescout.recording.sink import ControlStep
 from activescout.report.plots import target_color
 from activescout.report.rerun_view import (
     APP_ID,
-    CAMERA_DEPTH,
-    CAMERA_RGB,
     METRICS_ENTITY,
     TIMELINES,
     blueprint,
@@ -56,7 +55,7 @@ class RerunLiveSink:
         self.target_altitude_m = city.scene.target_altitude_m
         self.intrinsics = intrinsics
         self.rec = stream or rr.RecordingStream(APP_ID, recording_id=recording_id)
-        layout = blueprint([CAMERA_RGB, CAMERA_DEPTH])
+        layout = blueprint([topics.CAMERA_RGB, topics.CAMERA_DEPTH])
         if stream is None:
             if address:
                 self.rec.connect_grpc(address, default_blueprint=layout)
@@ -73,27 +72,17 @@ class RerunLiveSink:
                 static=True,
             )
 
-    # -- the EpisodeRecorder interface ----------------------------------------------
-    def control_step(
-        self,
-        *,
-        step,
-        pose,
-        rgb,
-        depth_m,
-        true_m,
-        estimates_m,
-        errors_m,
-        visible,
-        tracker,
-        seen_fraction,
-        **_,
-    ) -> None:
+    # -- the Recorder protocol -------------------------------------------------------
+    #: The live view shows the images the episode renders; it asks for none of its own.
+    record_images = False
+
+    def control_step(self, record: ControlStep) -> None:
+        step = record.step
         rr, rec = self.rr, self.rec
         self._time(step)
-        c2w = pose_to_matrix(pose) @ GL_TO_OPTICAL
+        c2w = pose_to_matrix(record.pose) @ GL_TO_OPTICAL
         rec.log(
-            "/tf",
+            topics.TF,
             rr.Transform3D(
                 translation=c2w[:3, 3],
                 mat3x3=c2w[:3, :3],
@@ -102,7 +91,7 @@ class RerunLiveSink:
             ),
         )
         rec.log(
-            "/scout/camera/calibration",
+            topics.CAMERA_CALIBRATION,
             rr.Pinhole(
                 image_from_camera=self.intrinsics.matrix(),
                 resolution=[self.intrinsics.width_px, self.intrinsics.height_px],
@@ -110,42 +99,45 @@ class RerunLiveSink:
                 child_frame=IMAGE_PLANE,
             ),
         )
-        if rgb is not None:
-            rec.log(CAMERA_RGB, rr.Image(rgb), rr.CoordinateFrame(IMAGE_PLANE))
-            rec.log(
-                CAMERA_DEPTH, rr.DepthImage(depth_m, meter=1.0), rr.CoordinateFrame(IMAGE_PLANE)
-            )
-        ids = np.arange(len(true_m))
+        if record.rgb is not None:
+            plane = rr.CoordinateFrame(IMAGE_PLANE)
+            rec.log(topics.CAMERA_RGB, rr.Image(record.rgb), plane)
+            rec.log(topics.CAMERA_DEPTH, rr.DepthImage(record.depth_m, meter=1.0), plane)
+        ids = np.arange(len(record.true_m))
         colors = [target_color(int(i)) for i in ids]
         world = rr.CoordinateFrame("world")
         rec.log(
-            "/targets/true", rr.Points3D(true_m, colors=colors, radii=4.0, class_ids=ids), world
+            topics.TARGETS_TRUE,
+            rr.Points3D(record.true_m, colors=colors, radii=4.0, class_ids=ids),
+            world,
         )
-        est = np.column_stack([estimates_m, np.full(len(estimates_m), self.target_altitude_m)])
-        rec.log("/targets/estimate", rr.Points3D(est, colors=colors, radii=2.5), world)
-        weights = tracker.filter_weights()
+        est = np.column_stack(
+            [record.estimates_m, np.full(len(record.estimates_m), self.target_altitude_m)]
+        )
+        rec.log(topics.TARGETS_ESTIMATE, rr.Points3D(est, colors=colors, radii=2.5), world)
+        weights = record.filter_weights
         keep = weights >= FILTER_FLOOR * weights.max(axis=1, keepdims=True)
         rows, cells = np.nonzero(keep)
         rel = weights[rows, cells] / weights.max(axis=1)[rows]
         rec.log(
-            "/tracking/filters",
+            topics.FILTERS,
             rr.Points3D(
                 self.grid.points_at(0.0)[cells],
                 radii=1.5,
-                colors=_filter_colors(rows, tracker.row_target_ids, rel),
+                colors=_filter_colors(rows, record.filter_target_ids, rel),
             ),
             world,
         )
-        seen = self.grid.points_at(0.5)[np.asarray(visible, dtype=bool)]
+        seen = self.grid.points_at(0.5)[np.asarray(record.visible, dtype=bool)]
         rec.log(
-            "/tracking/visible_cells",
+            topics.VISIBLE_CELLS,
             rr.Points3D(seen, radii=1.0, colors=[(80, 200, 255, 90)]),
             world,
         )
-        for i, e in enumerate(np.asarray(errors_m, dtype=np.float64)):
+        for i, e in enumerate(np.asarray(record.errors_m, dtype=np.float64)):
             rec.log(f"{METRICS_ENTITY}/error/target_{i}", rr.Scalars(e))
-        rec.log(f"{METRICS_ENTITY}/error/mean", rr.Scalars(float(np.mean(errors_m))))
-        rec.log(f"{METRICS_ENTITY}/seen_fraction", rr.Scalars(float(seen_fraction)))
+        rec.log(f"{METRICS_ENTITY}/error/mean", rr.Scalars(float(np.mean(record.errors_m))))
+        rec.log(f"{METRICS_ENTITY}/seen_fraction", rr.Scalars(float(record.seen_fraction)))
 
     def planning_step(self, step, planning_step, plan, trajectory, belief_metrics, timings):
         rr, rec = self.rr, self.rec
@@ -154,7 +146,7 @@ class RerunLiveSink:
         w, p, _ = plan.particles.shape
         chosen = np.repeat(np.arange(w) == plan.chosen, p)
         rec.log(
-            "/planner/candidates",
+            topics.CANDIDATES,
             rr.Points3D(
                 plan.particles.reshape(-1, 5)[:, :3],
                 radii=np.where(chosen, 3.0, 1.5),
@@ -163,12 +155,12 @@ class RerunLiveSink:
             world,
         )
         rec.log(
-            "/planner/goal",
+            topics.GOAL,
             rr.Points3D(plan.goal[None, :3], radii=5.0, colors=[(255, 60, 60)]),
             world,
         )
         rec.log(
-            "/planner/trajectory",
+            topics.TRAJECTORY,
             rr.LineStrips3D([trajectory.poses[:, :3]], colors=[(31, 79, 209)]),
             world,
         )
@@ -176,9 +168,13 @@ class RerunLiveSink:
             if np.isfinite(value):
                 rec.log(f"{METRICS_ENTITY}/belief/{name}", rr.Scalars(float(value)))
 
+    def belief_snapshot(self, step: int, pose: np.ndarray, snapshot: dict) -> None:
+        """The belief's view (the NeRF's render, its solid voxels) is in the recording
+        only: the live view shows what the scout sees."""
+
     def warn(self, step: int, message: str) -> None:
         self._time(step)
-        self.rec.log("/log", self.rr.TextLog(message, level="WARN"))
+        self.rec.log(topics.LOG, self.rr.TextLog(message, level="WARN"))
 
     def close(self) -> None:
         self.rec.flush()
@@ -187,47 +183,6 @@ class RerunLiveSink:
         seconds = step * STEP_NS / 1e9
         for name in TIMELINES:
             self.rec.set_time(name, duration=seconds)
-
-
-class TeeRecorder:
-    """The episode's recorder plus extra sinks: every call goes to the recorder (whose
-    attributes, e.g. ``warnings`` and ``steps_done``, it exposes), then to each sink. A
-    sink that fails is dropped with a warning in the recording, never the run."""
-
-    def __init__(self, recorder, *sinks) -> None:
-        self._recorder = recorder
-        self._sinks = list(sinks)
-
-    def __getattr__(self, name):
-        return getattr(self._recorder, name)
-
-    def control_step(self, **kwargs) -> None:
-        self._recorder.control_step(**kwargs)
-        self._fan_out("control_step", kwargs["step"], (), kwargs)
-
-    def planning_step(self, *args) -> None:
-        self._recorder.planning_step(*args)
-        self._fan_out("planning_step", args[0], args, {})
-
-    def warn(self, step: int, message: str) -> None:
-        self._recorder.warn(step, message)
-        self._fan_out("warn", step, (step, message), {})
-
-    def close(self) -> None:
-        try:
-            self._recorder.close()
-        finally:
-            for sink in self._sinks:
-                with contextlib.suppress(Exception):  # a viewer gone away is no failure
-                    sink.close()
-
-    def _fan_out(self, method: str, step: int, args: tuple, kwargs: dict) -> None:
-        for sink in list(self._sinks):
-            try:
-                getattr(sink, method)(*args, **kwargs)
-            except Exception as exc:  # a live viewer must never break the recording
-                self._sinks.remove(sink)
-                self._recorder.warn(step, f"live sink {type(sink).__name__} dropped: {exc}")
 
 
 def _filter_colors(rows: np.ndarray, row_target_ids, rel_weight: np.ndarray) -> np.ndarray:

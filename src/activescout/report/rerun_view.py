@@ -27,7 +27,9 @@ import numpy as np
 
 from activescout.errors import UserError
 from activescout.recording import run_folder as rf
+from activescout.recording import topics
 from activescout.recording.mcap_log import STEP_NS
+from activescout.recording.topics import CAMERA_DEPTH, CAMERA_RGB
 from activescout.report.runs import Run, load_run
 
 APP_ID = "activescout"
@@ -37,7 +39,6 @@ TIMELINE = TIMELINES[0]
 CITY_ENTITY = "/world/city"
 METRICS_ENTITY = "/metrics"
 IMAGE_SCHEMAS = ("foxglove.CompressedImage", "foxglove.RawImage")
-CAMERA_RGB, CAMERA_DEPTH = "/scout/camera/rgb", "/scout/camera/depth"
 _POSE_COLUMNS = ("InstancePoses3D:translations", "InstancePoses3D:quaternions")
 HIDDEN = ("/__mcap_properties/**", "/__properties/**")
 os.environ.setdefault("RERUN_ANALYTICS", "false")  # never phone home from a report tool
@@ -227,13 +228,13 @@ def _cloud_styles(run: Run | None) -> dict:
     k = max(1.0, _scene_span_m(run) / 300.0)  # points stay visible over a whole city
     colors = [[int(255 * c) for c in target_color(i)[:3]] for i in range(n)]
     styles = {
-        "/targets/true": dict(radii=7.0 * k, colors=colors),
-        "/targets/estimate": dict(radii=4.0 * k, colors=colors),
-        "/tracking/filters": dict(radii=3.0 * k, colors=[[230, 40, 160, 150]]),
-        "/tracking/visible_cells": dict(radii=2.0 * k, colors=[[60, 200, 255, 70]]),
-        "/planner/candidates": dict(radii=3.0 * k, colors=[[120, 120, 120]]),
-        "/planner/goal": dict(radii=8.0 * k, colors=[[255, 50, 50]]),
-        "/planner/trajectory": dict(radii=2.0 * k, colors=[[31, 79, 209]]),
+        topics.TARGETS_TRUE: dict(radii=7.0 * k, colors=colors),
+        topics.TARGETS_ESTIMATE: dict(radii=4.0 * k, colors=colors),
+        topics.FILTERS: dict(radii=3.0 * k, colors=[[230, 40, 160, 150]]),
+        topics.VISIBLE_CELLS: dict(radii=2.0 * k, colors=[[60, 200, 255, 70]]),
+        topics.CANDIDATES: dict(radii=3.0 * k, colors=[[120, 120, 120]]),
+        topics.GOAL: dict(radii=8.0 * k, colors=[[255, 50, 50]]),
+        topics.TRAJECTORY: dict(radii=2.0 * k, colors=[[31, 79, 209]]),
     }
     return {path: rr.Points3D.from_fields(**style).visualizer() for path, style in styles.items()}
 
