@@ -8,6 +8,7 @@ import pytest
 from activescout.episode.runner import run_episode
 from activescout.errors import UserError
 from activescout.recording.mcap_log import read_log
+from activescout.recording.topics import CAMERA_RGB, PLAN_TOPICS, STEP_TOPICS
 
 
 @pytest.mark.slow
@@ -18,19 +19,9 @@ def test_short_episode_writes_every_channel_per_step(tmp_path, small_city, tiny_
     messages, complete = read_log(tmp_path / "run" / "episode.mcap")
     assert complete
     counts = Counter(topic for topic, *_ in messages)
-    for topic in (
-        "/scout/camera/rgb",
-        "/scout/camera/depth",
-        "/scout/camera/calibration",
-        "/tf",
-        "/scout/pose",
-        "/targets/true",
-        "/targets/estimate",
-        "/tracking/filters",
-        "/tracking/visible_cells",
-    ):
+    for topic in STEP_TOPICS:
         assert counts[topic] == steps, topic
-    for topic in ("/planner/candidates", "/planner/goal", "/planner/trajectory"):
+    for topic in PLAN_TOPICS:
         assert counts[topic] == tiny_config.planning_steps, topic
     metrics = pd.read_csv(tmp_path / "run" / "metrics.csv")
     assert len(metrics) == steps
@@ -76,7 +67,7 @@ def test_interrupt_leaves_a_readable_recording_of_completed_steps(
     assert summary["status"] == "interrupted" and summary["steps"] == 12
     messages, complete = read_log(tmp_path / "run" / "episode.mcap")
     assert complete  # closed properly on the way out
-    assert Counter(t for t, *_ in messages)["/scout/camera/rgb"] == 12
+    assert Counter(t for t, *_ in messages)[CAMERA_RGB] == 12
     assert len(pd.read_csv(tmp_path / "run" / "metrics.csv")) == 12
 
 

@@ -17,6 +17,7 @@ from activescout.errors import UserError
 from activescout.maps.synthetic import box_city
 from activescout.nerf import NerfEnsemble, city_scene_box, get_profile
 from activescout.recording.mcap_log import read_log
+from activescout.recording.topics import NERF_DEPTH, NERF_OCCUPIED, NERF_RGB
 
 BOXES = [
     (-30.0, -20.0, 0.0, 20.0, 40.0),
@@ -100,7 +101,7 @@ def test_tiny_nerf_episode_records_the_nerf(tmp_path, small_city, nerf_config):
     messages, complete = read_log(tmp_path / "run" / "episode.mcap")
     counts = Counter(t for t, *_ in messages)
     assert complete
-    for topic in ("/nerf/rgb", "/nerf/depth", "/nerf/occupied"):
+    for topic in (NERF_RGB, NERF_DEPTH, NERF_OCCUPIED):
         assert counts[topic] == nerf_config.planning_steps, topic
     planning = pd.read_csv(tmp_path / "run" / "planning.csv")
     assert (planning[["scene_rgb", "scene_depth", "scene_occ"]].to_numpy() >= 0).all()

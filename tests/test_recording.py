@@ -8,6 +8,14 @@ from mcap_protobuf.decoder import DecoderFactory
 from activescout.camera import Intrinsics
 from activescout.recording.mcap_log import EpisodeLog, read_log
 from activescout.recording.metrics import all_found_step, tracking_error_summary
+from activescout.recording.topics import (
+    CAMERA_CALIBRATION,
+    CAMERA_DEPTH,
+    CAMERA_RGB,
+    SCOUT_POSE,
+    TARGETS_TRUE,
+    TF,
+)
 
 
 def write_steps(path, n_steps, close=True):
@@ -17,7 +25,7 @@ def write_steps(path, n_steps, close=True):
         rgb = rng.integers(0, 255, (12, 16, 3), dtype=np.uint8)
         depth = rng.uniform(0, 100, (12, 16)).astype(np.float32)
         log.camera(step, np.array([0, 0, 50, 10.0 * step, -45]), rgb, depth)
-        log.points("/targets/true", step, rng.uniform(size=(3, 3)), {"target": np.arange(3)})
+        log.points(TARGETS_TRUE, step, rng.uniform(size=(3, 3)), {"target": np.arange(3)})
         log.end_step()
     if close:
         log.close()
@@ -40,20 +48,20 @@ def test_log_reads_back_with_expected_counts_and_content(tmp_path):
     got = messages(path)
     topics = [t for t, _, _ in got]
     for topic in (
-        "/scout/camera/rgb",
-        "/scout/camera/depth",
-        "/scout/camera/calibration",
-        "/tf",
-        "/scout/pose",
-        "/targets/true",
+        CAMERA_RGB,
+        CAMERA_DEPTH,
+        CAMERA_CALIBRATION,
+        TF,
+        SCOUT_POSE,
+        TARGETS_TRUE,
     ):
         assert topics.count(topic) == 3, topic
-    depth = next(m for t, _, m in got if t == "/scout/camera/depth")
+    depth = next(m for t, _, m in got if t == CAMERA_DEPTH)
     assert depth.DESCRIPTOR.full_name == RawImage.DESCRIPTOR.full_name
     assert depth.encoding == "32FC1"
     image = np.frombuffer(depth.data, dtype="<f4").reshape(depth.height, depth.width)
     assert image.max() <= 100.0 and image.min() >= 0.0
-    cloud = next(m for t, _, m in got if t == "/targets/true")
+    cloud = next(m for t, _, m in got if t == TARGETS_TRUE)
     assert cloud.DESCRIPTOR.full_name == PointCloud.DESCRIPTOR.full_name
     assert [f.name for f in cloud.fields] == ["x", "y", "z", "target"]
     assert sorted({lt for _, lt, _ in got}) == [0, 1_000_000_000, 2_000_000_000]
@@ -67,7 +75,7 @@ def test_log_cut_off_mid_run_keeps_every_completed_step(tmp_path):
     # the process dies here: step 3 was never flushed, the file never finished
     got, complete = read_log(path)
     assert not complete
-    assert [t for t, *_ in got].count("/scout/camera/rgb") == 3
+    assert [t for t, *_ in got].count(CAMERA_RGB) == 3
 
 
 def test_each_control_step_is_one_chunk_flushed_at_its_end(tmp_path):

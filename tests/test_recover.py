@@ -32,6 +32,16 @@ from activescout.recording.recover import (
     recover_log,
     recover_run,
 )
+from activescout.recording.topics import (
+    CAMERA_DEPTH,
+    CAMERA_RGB,
+    CANDIDATES,
+    FILTERS,
+    SCOUT_POSE,
+    TARGETS_ESTIMATE,
+    TARGETS_TRUE,
+    TF,
+)
 
 ROOT = Path(__file__).parents[1]
 CHUNK_OPCODE = 0x06
@@ -46,8 +56,8 @@ from activescout.maps.synthetic import box_city
 config = tiny_episode(planning_steps=40, control_steps=5, seed=3)
 run_episode(config, Path(sys.argv[1]), city=box_city(BOXES))
 """
-STEP_TOPICS = ("/scout/camera/rgb", "/scout/camera/depth", "/tf", "/scout/pose",
-               "/targets/true", "/targets/estimate", "/tracking/filters")
+STEP_TOPICS = (CAMERA_RGB, CAMERA_DEPTH, TF, SCOUT_POSE,
+               TARGETS_TRUE, TARGETS_ESTIMATE, FILTERS)
 SURVEY_STEPS = TINY_EPISODE["survey_images"]  # the first planning step is at this step
 KILL_AFTER_ROWS = SURVEY_STEPS + 2
 
@@ -135,14 +145,14 @@ def test_a_sigkilled_episode_is_recovered_with_every_completed_step(killed_run, 
     for topic in STEP_TOPICS:
         assert sorted(got[topic]) == list(range(steps)), topic
     for step in range(steps):
-        rgb = np.asarray(Image.open(io.BytesIO(got["/scout/camera/rgb"][step].data)))
+        rgb = np.asarray(Image.open(io.BytesIO(got[CAMERA_RGB][step].data)))
         assert rgb.shape == (64, 64, 3)
-        depth = got["/scout/camera/depth"][step]
+        depth = got[CAMERA_DEPTH][step]
         assert (depth.width, depth.height, len(depth.data)) == (64, 64, 64 * 64 * 4)
-        cloud = got["/targets/true"][step]
+        cloud = got[TARGETS_TRUE][step]
         assert len(cloud.data) == cloud.point_stride * 4  # four targets
-        assert got["/tf"][step].parent_frame_id == "world"
-    assert sorted(got["/planner/candidates"]) == [SURVEY_STEPS]  # the first planning step
+        assert got[TF][step].parent_frame_id == "world"
+    assert sorted(got[CANDIDATES]) == [SURVEY_STEPS]  # the first planning step
     # exactly the messages a streaming reader sees in the cut-off original
     original, _ = read_log(partial)
     rebuilt, complete = read_log(log)
@@ -180,7 +190,7 @@ def write_log(path: Path, n_steps: int) -> EpisodeLog:
         rgb = rng.integers(0, 255, (12, 16, 3), dtype=np.uint8)
         log.camera(step, np.array([0, 0, 50, 10.0 * step, -45]), rgb,
                    rng.uniform(0, 100, (12, 16)).astype(np.float32))
-        log.points("/targets/true", step, rng.uniform(size=(3, 3)), {"target": np.arange(3)})
+        log.points(TARGETS_TRUE, step, rng.uniform(size=(3, 3)), {"target": np.arange(3)})
         log.end_step()
     return log
 
@@ -216,7 +226,7 @@ def test_a_cut_anywhere_keeps_every_whole_chunk_and_nothing_else(tmp_path):
         assert recovery.steps == whole, cut
         assert recovery.messages == 6 * whole, cut  # 5 camera + 1 cloud
         got = by_step(cut_file)
-        for topic in ("/scout/camera/rgb", "/tf", "/targets/true"):
+        for topic in (CAMERA_RGB, TF, TARGETS_TRUE):
             assert sorted(got.get(topic, {})) == list(range(whole)), (cut, topic)
         assert cut_file.with_name("episode.mcap.partial").read_bytes() == data[:cut]
 

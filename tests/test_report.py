@@ -17,6 +17,14 @@ from typer.testing import CliRunner
 
 from activescout.errors import UserError
 from activescout.recording.metrics import tracking_error_summary
+from activescout.recording.topics import (
+    CAMERA_DEPTH,
+    CAMERA_RGB,
+    CANDIDATES,
+    FILTERS,
+    TARGETS_TRUE,
+    TF,
+)
 from activescout.report.build import write_report
 from activescout.report.runs import load_run, load_runs, method_label
 from activescout.report.table import paper_table, to_latex, with_paper
@@ -256,11 +264,11 @@ def test_view_save_writes_an_rrd_rerun_loads_back(sweep, tmp_path, small_city):
     ):
         assert f"rerun.archetypes.{name}" in archetypes, name
     for entity in (
-        "/scout/camera/rgb",
-        "/scout/camera/depth",
-        "/tf",
-        "/tracking/filters",
-        "/targets/true",
+        CAMERA_RGB,
+        CAMERA_DEPTH,
+        TF,
+        FILTERS,
+        TARGETS_TRUE,
         "/world/city",
         "/metrics/error/target_0",
     ):
@@ -342,7 +350,7 @@ def test_live_sink_streams_an_episode_without_changing_it(sweep, tmp_path, small
         "LineStrips3D",
     ):
         assert f"rerun.archetypes.{name}" in archetypes, name
-    assert {"/scout/camera/rgb", "/tracking/filters", "/planner/candidates"} <= entities
+    assert {CAMERA_RGB, FILTERS, CANDIDATES} <= entities
 
 
 def _listening(port: int) -> bool:
@@ -393,4 +401,4 @@ def test_run_live_streams_to_a_viewer_server(tmp_path, small_city):
     archetypes, entities = _archetypes(received)
     for name in ("Image", "DepthImage", "Points3D", "Transform3D", "Mesh3D", "Scalars"):
         assert f"rerun.archetypes.{name}" in archetypes, name
-    assert {"/scout/camera/rgb", "/tracking/filters", "/world/city"} <= entities
+    assert {CAMERA_RGB, FILTERS, "/world/city"} <= entities
