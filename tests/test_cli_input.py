@@ -55,3 +55,63 @@ def test_seed_zero_is_a_seed():
     assert EpisodeConfig(seed=0).seed == 0
     with pytest.raises(UserError, match="--seed"):
         EpisodeConfig(seed=-1)
+
+
+#: One bad value of each kind of check, as a config file would hold it, and the error.
+BAD_CONFIG_VALUES = [
+    ('hfov_deg = 180.0', "--hfov-deg must be in (0, 180) degrees, got 180.0"),
+    ('hfov_deg = 0.0', "--hfov-deg must be in (0, 180) degrees, got 0.0"),
+    ('scoring_px = 0', "--scoring-px must be positive, got 0"),
+    ('nerf_render_px = -1', "--nerf-render-px must be positive, got -1"),
+    ('targets = 0', "--targets must be positive, got 0"),
+    ('turn_steps = 30', "turn_steps must be in [0, control_steps), got 30"),
+    ('detect_prob = 1.5', "--detect-prob must be in (0, 1], got 1.5"),
+    ('false_alarm_prob = 0.99', "--false-alarm-prob must be in [0, detect-prob)"),
+    ('seen_range_m = -1.0', "--seen-range-m >= 0"),
+    ('choice_temperature = 0.0', "--choice-temperature must be positive, got 0.0"),
+    ('leg_views = -1', "--leg-views must be >= 0, got -1"),
+    ('visibility_px = -2', "--visibility-px must be >= 0, got -2"),
+    ('nerf_steps = -1', "--nerf-steps must be >= 0, got -1"),
+    ('pretrain_steps = 2', "--pretrain-steps pretrains a NeRF; policy 'gt-mi' has none"),
+    ('kernel = "square"', "unknown --kernel 'square'; choose one of"),
+    ('survey = "spiral"', "unknown --survey 'spiral'; choose one of"),
+    ('device = "tpu"', "unknown device 'tpu'"),
+    ('precision = "half"', "unknown precision 'half'"),
+    ('map = "atlantis"', "unknown map 'atlantis'"),
+]
+
+
+@pytest.mark.parametrize("line, message", BAD_CONFIG_VALUES)
+def test_run_refuses_each_bad_config_value_before_the_run_folder(
+        monkeypatch, capsys, tmp_path, line, message):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "bad.toml").write_text(line + "\n")
+    code, err = _cli(monkeypatch, capsys, "run", "--policy", "gt-mi", "--run-dir", "run",
+                     "--config", "bad.toml")
+    assert code == 2
+    assert len(err) == 1 and err[0].startswith("error: ") and message in err[0], err
+    assert sorted(tmp_path.iterdir()) == [tmp_path / "bad.toml"]  # no run folder, no runs/
+
+
+def test_run_refuses_an_unknown_nerf_profile_before_the_run_folder(
+        monkeypatch, capsys, tmp_path, small_city):
+    from activescout.episode import runner
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(runner, "load_city", lambda name: small_city)  # no map to build
+    code, err = _cli(monkeypatch, capsys, "run", "--policy", "nerf-mi", "--nerf-profile",
+                     "huge", "--run-dir", "run")
+    assert code == 2
+    assert len(err) == 1 and "unknown NeRF profile 'huge'; choose one of" in err[0], err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_policy_without_its_objective_is_refused(monkeypatch):
+    from activescout.episode import config
+
+    monkeypatch.setattr(config, "SCOUT_POLICIES", (*config.SCOUT_POLICIES, "gt-nothing"))
+    with pytest.raises(UserError, match="policy 'gt-nothing' .* needs objective 'nothing'"):
+        EpisodeConfig(policy="gt-nothing")
+    for policy in config.SCOUT_POLICIES[:-1]:  # the shipped ones all have theirs
+        for score in config.OBJECTIVE_SCORES:
+            assert EpisodeConfig(policy=policy, objective_score=score).objective

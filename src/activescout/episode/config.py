@@ -17,6 +17,7 @@ from activescout.camera import Intrinsics
 from activescout.episode.survey import SURVEYS
 from activescout.errors import UserError
 from activescout.planning.choose import CHOICE_RULES
+from activescout.planning.objectives import OBJECTIVES
 from activescout.planning.trajectory import CAMERA_SWEEPS
 from activescout.sensing import DETECT_RULES
 from activescout.targets import TARGET_POLICIES
@@ -163,6 +164,8 @@ class EpisodeConfig:
             "seen_reset_every",
             "predict_every",
             "evasive_edges_per_step",
+            "scoring_px",
+            "nerf_render_px",
         ):
             _require(
                 getattr(self, name) > 0,
@@ -171,6 +174,8 @@ class EpisodeConfig:
         _require(
             0 < self.detect_prob <= 1, f"--detect-prob must be in (0, 1], got {self.detect_prob}"
         )
+        _require(0 < self.hfov_deg < 180,
+                 f"--hfov-deg must be in (0, 180) degrees, got {self.hfov_deg}")
         _require(
             0 <= self.false_alarm_prob < self.detect_prob,
             "--false-alarm-prob must be in [0, detect-prob)",
@@ -199,6 +204,14 @@ class EpisodeConfig:
         _require(self.seed >= 0, f"--seed must be a non-negative integer, got {self.seed}")
         _require(self.precision in ("auto", "fp32", "bf16"),  # nerf.precision.PRECISIONS
                  f"unknown precision {self.precision!r}; choose auto, fp32 or bf16")
+        _require(
+            self.objective in OBJECTIVES,
+            f"policy {self.policy!r} with --objective-score {self.objective_score} needs "
+            f"objective {self.objective!r}; known: {', '.join(OBJECTIVES)}",
+        )
+        # The map name is checked against the map store and the NeRF profile against
+        # nerf.config.PROFILES by the runner (episode.runner, belief.factory), still
+        # before the run folder: both need more than this module may import.
 
     @property
     def uses_nerf(self) -> bool:
