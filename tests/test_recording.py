@@ -107,3 +107,67 @@ def test_all_found_step_is_where_every_error_stays_below_the_threshold():
     assert all_found_step(errors, 20.0) == 3
     assert all_found_step(errors[:3], 20.0) is None  # still lost at the end
     assert all_found_step(np.zeros((4, 2)), 20.0) == 0
+
+
+class _Calls:
+    """A recorder that notes each call of the Recorder protocol (and can fail on one)."""
+
+    record_images = True
+
+    def __init__(self, fail_on: str = "") -> None:
+        self.calls: list[tuple] = []
+        self.fail_on = fail_on
+        self.warnings: list[str] = []
+        self.steps_done = 0
+
+    def _note(self, name, *args):
+        if name == self.fail_on:
+            raise ConnectionError("viewer gone")
+        self.calls.append((name, *args))
+
+    def control_step(self, record):
+        self._note("control_step", record.step)
+        self.steps_done = record.step + 1
+
+    def planning_step(self, step, planning_step, plan, trajectory, belief_metrics, timings):
+        self._note("planning_step", step, planning_step)
+
+    def belief_snapshot(self, step, pose, snapshot):
+        self._note("belief_snapshot", step)
+
+    def warn(self, step, message):
+        self._note("warn", step)
+        self.warnings.append(message)
+
+    def close(self):
+        self._note("close")
+
+
+def _control_step(step: int):
+    from activescout.recording.sink import ControlStep
+
+    return ControlStep(step=step, planning_step=-1, pose=np.zeros(5), rgb=None, depth_m=None,
+                       true_m=np.zeros((1, 3)), estimates_m=np.zeros((1, 2)),
+                       errors_m=np.zeros(1), detections=[], visible=np.zeros(4, bool),
+                       filter_weights=np.full((2, 4), 0.25), filter_target_ids=[0, None],
+                       seen_fraction=0.0, timings={})
+
+
+def test_the_tee_forwards_every_call_and_drops_a_sink_that_fails():
+    from activescout.recording.sink import TeeRecorder
+
+    recorder, good, bad = _Calls(), _Calls(), _Calls(fail_on="planning_step")
+    tee = TeeRecorder(recorder, good, bad)
+    tee.control_step(_control_step(0))
+    tee.planning_step(1, 0, None, None, {}, {})
+    tee.belief_snapshot(1, np.zeros(5), {})
+    tee.control_step(_control_step(1))
+    tee.close()
+    # the recorder saw everything, then the sink's drop as a warning of its own
+    assert recorder.calls == [("control_step", 0), ("planning_step", 1, 0), ("warn", 1),
+                              ("belief_snapshot", 1), ("control_step", 1), ("close",)]
+    assert good.calls == [("control_step", 0), ("planning_step", 1, 0),
+                          ("belief_snapshot", 1), ("control_step", 1), ("close",)]
+    assert bad.calls == [("control_step", 0)]  # dropped at its failure, closed no more
+    assert tee.warnings == ["live sink _Calls dropped: viewer gone"]
+    assert tee.steps_done == 2 and tee.record_images
