@@ -1,4 +1,6 @@
-"""Shared fixtures: a small synthetic city and tiny episode settings."""
+"""Shared fixtures: a small synthetic city, tiny episode settings, the CLI in-process."""
+
+import sys
 
 import pytest
 
@@ -48,3 +50,19 @@ def tiny_episode(**overrides) -> EpisodeConfig:
 @pytest.fixture
 def tiny_config():
     return tiny_episode()
+
+
+@pytest.fixture
+def cli(monkeypatch, capsys):
+    """``cli(*args)`` runs ``activescout ARGS`` in this process, through the same entry point
+    as the installed command, and returns (exit code, stderr lines)."""
+
+    def run(*args) -> tuple[int, list[str]]:
+        from activescout.cli.main import main
+
+        monkeypatch.setattr(sys, "argv", ["activescout", *map(str, args)])
+        with pytest.raises(SystemExit) as info:
+            main()
+        return info.value.code, capsys.readouterr().err.strip().splitlines()
+
+    return run

@@ -1,21 +1,10 @@
 """Bad run settings are refused by the CLI before any run folder exists: exit 2, one
 `error:` line naming the setting and the fix."""
 
-import sys
-
 import pytest
 
 from activescout.episode.config import EpisodeConfig
 from activescout.errors import UserError
-
-
-def _cli(monkeypatch, capsys, *args) -> tuple[int, list[str]]:
-    from activescout.cli.main import main
-
-    monkeypatch.setattr(sys, "argv", ["activescout", *args])
-    with pytest.raises(SystemExit) as info:
-        main()
-    return info.value.code, capsys.readouterr().err.strip().splitlines()
 
 
 @pytest.mark.parametrize(
@@ -26,19 +15,18 @@ def _cli(monkeypatch, capsys, *args) -> tuple[int, list[str]]:
     ],
 )
 def test_run_refuses_bad_settings_in_one_line_before_the_run_folder(
-        monkeypatch, capsys, tmp_path, args, message):
+        monkeypatch, cli, tmp_path, args, message):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "choice.toml").write_text('choice = "wobble"\n')
     args = [str(tmp_path / "choice.toml") if a == "CHOICE" else a for a in args]
-    code, err = _cli(monkeypatch, capsys, "run", "--policy", "gt-mi", "--run-dir", "run", *args)
+    code, err = cli("run", "--policy", "gt-mi", "--run-dir", "run", *args)
     assert code == 2
     assert len(err) == 1 and err[0].startswith("error: ") and message in err[0]
     assert list(tmp_path.iterdir()) == [tmp_path / "choice.toml"]  # no run folder, no runs/
 
 
-def test_sweep_refuses_an_unknown_choice_rule_before_the_sweep_folder(
-        monkeypatch, capsys, tmp_path):
-    code, err = _cli(monkeypatch, capsys, "sweep", "--maps", "philly_cc", "--policies", "gt-mi",
+def test_sweep_refuses_an_unknown_choice_rule_before_the_sweep_folder(cli, tmp_path):
+    code, err = cli("sweep", "--maps", "philly_cc", "--policies", "gt-mi",
                      "--seeds", "1", "--set", "choice=wobble", "--out", str(tmp_path / "out"))
     assert code == 2
     assert len(err) == 1 and "unknown --choice 'wobble'" in err[0]
@@ -83,10 +71,10 @@ BAD_CONFIG_VALUES = [
 
 @pytest.mark.parametrize("line, message", BAD_CONFIG_VALUES)
 def test_run_refuses_each_bad_config_value_before_the_run_folder(
-        monkeypatch, capsys, tmp_path, line, message):
+        monkeypatch, cli, tmp_path, line, message):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "bad.toml").write_text(line + "\n")
-    code, err = _cli(monkeypatch, capsys, "run", "--policy", "gt-mi", "--run-dir", "run",
+    code, err = cli("run", "--policy", "gt-mi", "--run-dir", "run",
                      "--config", "bad.toml")
     assert code == 2
     assert len(err) == 1 and err[0].startswith("error: ") and message in err[0], err
@@ -94,12 +82,12 @@ def test_run_refuses_each_bad_config_value_before_the_run_folder(
 
 
 def test_run_refuses_an_unknown_nerf_profile_before_the_run_folder(
-        monkeypatch, capsys, tmp_path, small_city):
+        monkeypatch, cli, tmp_path, small_city):
     from activescout.episode import runner
 
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(runner, "load_city", lambda name: small_city)  # no map to build
-    code, err = _cli(monkeypatch, capsys, "run", "--policy", "nerf-mi", "--nerf-profile",
+    code, err = cli("run", "--policy", "nerf-mi", "--nerf-profile",
                      "huge", "--run-dir", "run")
     assert code == 2
     assert len(err) == 1 and "unknown NeRF profile 'huge'; choose one of" in err[0], err

@@ -157,6 +157,7 @@ def agreement_in_view(world, poses, n_yaws=4):
     return float((hf == rd)[in_fov].mean()), int(hf.sum()), int(rd.sum())
 
 
+@pytest.mark.slow  # ~30 s a city; the fast loop keeps the dense march on random blocks
 @pytest.mark.parametrize("name", ["philly_cc", "nyc_stuy"])
 def test_bundled_city_agrees_with_the_render_and_the_ray_casts(name):
     world = _bundled(name)

@@ -97,17 +97,25 @@ def _cli(*args):
          "mean, top500"),
     ],
 )
-def test_bad_names_exit_2_with_one_error_line_and_no_run_folder(tmp_path, args, message):
-    done = _cli("run", *args, "--run-dir", str(tmp_path / "run"))
-    assert done.returncode == 2
-    assert done.stderr.strip().splitlines() == [message]
+def test_bad_names_exit_2_with_one_error_line_and_no_run_folder(cli, tmp_path, args, message):
+    code, err = cli("run", *args, "--run-dir", tmp_path / "run")
+    assert code == 2
+    assert err == [message]
     assert not (tmp_path / "run").exists()
 
 
-def test_sweep_refuses_an_unknown_preset_before_writing(tmp_path):
-    done = _cli("sweep", "--out", str(tmp_path / "sweep"), "--maps", "philly_cc", "--policies",
-                "gt-mi", "--seeds", "1", "--preset", "paper")
+def test_the_installed_command_prints_the_one_line_and_exits_2(tmp_path):
+    """The same contract across a real process boundary (no traceback, no progress bar)."""
+    done = _cli("run", "--preset", "paper", "--run-dir", str(tmp_path / "run"))
     assert done.returncode == 2
     assert done.stderr.strip().splitlines() == [
         "error: unknown preset 'paper'; choose one of reference"]
+    assert not (tmp_path / "run").exists()
+
+
+def test_sweep_refuses_an_unknown_preset_before_writing(cli, tmp_path):
+    code, err = cli("sweep", "--out", tmp_path / "sweep", "--maps", "philly_cc", "--policies",
+                    "gt-mi", "--seeds", "1", "--preset", "paper")
+    assert code == 2
+    assert err == ["error: unknown preset 'paper'; choose one of reference"]
     assert not (tmp_path / "sweep").exists()

@@ -270,17 +270,15 @@ def test_recover_of_a_pretraining_flight_too(tmp_path):
 
 
 @pytest.mark.parametrize("case", ["no folder", "no magic", "no log"])
-def test_cli_recover_bad_input_is_one_error_line(tmp_path, case):
+def test_cli_recover_bad_input_is_one_error_line(cli, tmp_path, case):
     run = tmp_path / "run"
     if case != "no folder":
         run.mkdir()
     if case == "no magic":
         (run / "episode.mcap").write_bytes(b"step,x_m\n0,1\n")
-    done = subprocess.run([sys.executable, "-m", "activescout.cli.main", "recover", str(run)],
-                          cwd=ROOT, capture_output=True, text=True)
-    assert done.returncode == 2
-    lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), done.stderr
+    code, lines = cli("recover", run)
+    assert code == 2
+    assert len(lines) == 1 and lines[0].startswith("error: "), lines
     expected = {"no folder": "does not exist", "no magic": "no MCAP magic",
                 "no log": "has no episode.mcap"}[case]
     assert expected in lines[0]
