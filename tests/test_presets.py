@@ -18,6 +18,7 @@ from activescout.episode.config import (
 )
 from activescout.errors import UserError
 from activescout.planning.objectives import OBJECTIVES
+from activescout.tracking import ESTIMATORS
 
 #: What the reference preset changes, and only that (each a documented quirk).
 REFERENCE_FIELDS = {
@@ -93,8 +94,8 @@ def _cli(*args):
         (["--preset", "paper"], "error: unknown preset 'paper'; choose one of reference"),
         (["--policy", "gt-best"], "error: unknown policy 'gt-best'; choose one of "
          + ", ".join(SCOUT_POLICIES)),
-        (["--estimator", "median"], "error: unknown --estimator 'median'; choose one of "
-         "mean, top500"),
+        (["--estimator", "mode"], "error: unknown --estimator 'mode'; choose one of "
+         + ", ".join(ESTIMATORS)),
     ],
 )
 def test_bad_names_exit_2_with_one_error_line_and_no_run_folder(cli, tmp_path, args, message):
