@@ -215,6 +215,7 @@ def test_every_motion_rule_keeps_rows_normalised(city, rule):
         GridBayesFilter(city.grid, 1, corner_ring_kernel(), motion_rule="teleport")
 
 
+@pytest.mark.slow  # ~8 s; the fast loop keeps the motion rules' unit tests on the box city
 def test_mass_keeping_drifts_least_on_philly(capsys):
     """Targets found once, then predicts with nothing in view, on a real map: the
     estimate should stay where the target was, and the mass-keeping rule keeps it
