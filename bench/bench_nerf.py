@@ -176,7 +176,7 @@ def waypoint_turns(city, rng: np.random.Generator, n: int) -> np.ndarray:
 def episode_part(city, world, args) -> None:
     """The episode's training steps against the throughput row, in one run.
 
-    The NeRF is built as an episode builds it (``belief.nerf.nerf_belief_for`` of an
+    The NeRF is built as an episode builds it (``belief.factory.nerf_belief`` of an
     ``EpisodeConfig`` with this profile, precision and device: the same rays, samples,
     free-space loss, occupancy refresh). Its buffer grows from the 30-image survey to
     ``--episode-images`` in ``--episode-phases`` phases of ``--episode-steps`` training
@@ -186,7 +186,7 @@ def episode_part(city, world, args) -> None:
     what those views saw. The throughput row is the same config on the survey only, best
     of ``--rounds`` rounds of ``--throughput-steps`` steps, one round before each phase
     so that both see the same load."""
-    from activescout.belief.nerf import nerf_belief_for
+    from activescout.belief.factory import nerf_belief
     from activescout.episode.config import EpisodeConfig
 
     config = EpisodeConfig(map=city.name, policy="nerf-mi", nerf_profile=args.profile,
@@ -196,8 +196,8 @@ def episode_part(city, world, args) -> None:
     views = capture(world, waypoint_turns(city, np.random.default_rng(args.seed + 1),
                                           args.episode_views))
     render_s = time.perf_counter() - t0
-    reference = nerf_belief_for(config, city).nerf
-    belief = nerf_belief_for(config, city)
+    reference = nerf_belief(config, city).nerf
+    belief = nerf_belief(config, city)
     nerf, steps = belief.nerf, args.episode_steps or belief.steps_per_phase
     for target in (reference, nerf):
         for rgb, depth, pose in survey_images:

@@ -22,7 +22,7 @@ import time
 import numpy as np
 import torch
 
-from activescout.belief.nerf import nerf_belief_for
+from activescout.belief.factory import nerf_belief
 from activescout.camera import Intrinsics
 from activescout.episode.config import EpisodeConfig
 from activescout.episode.survey import free_position_near, survey_poses
@@ -41,7 +41,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     city = load_city(args.map)
     config = EpisodeConfig(map=args.map, policy="nerf-mi")
-    belief = nerf_belief_for(config, city)
+    belief = nerf_belief(config, city)
     world = World(city, Intrinsics(config.width_px, config.height_px, config.hfov_deg))
     rng = np.random.default_rng(0)
     start = free_position_near(

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 import torch
 
-from activescout.belief.nerf import NerfBelief, nerf_belief_for
+from activescout.belief.factory import nerf_belief
+from activescout.belief.nerf import NerfBelief
 from activescout.camera import Intrinsics
 from activescout.episode.config import EpisodeConfig
 from activescout.maps.synthetic import box_city
@@ -97,7 +98,7 @@ def test_the_columns_follow_new_images(city, observed):
 
 def test_the_episode_config_picks_the_nerf_beliefs_visibility(city):
     config = EpisodeConfig(policy="nerf-mi", nerf_profile="tiny", precision="fp32")
-    assert nerf_belief_for(config, city).visibility == "heightfield"
-    assert nerf_belief_for(config.override(visibility="render"), city).visibility == "render"
+    assert nerf_belief(config, city).visibility == "heightfield"
+    assert nerf_belief(config.override(visibility="render"), city).visibility == "render"
     with pytest.raises(ValueError, match="unknown visibility 'voxels'"):
-        _belief(city, nerf_belief_for(config, city).nerf, "voxels")
+        _belief(city, nerf_belief(config, city).nerf, "voxels")

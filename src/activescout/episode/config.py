@@ -13,9 +13,11 @@ from pathlib import Path
 
 import numpy as np
 
+from activescout.camera import Intrinsics
 from activescout.episode.survey import SURVEYS
 from activescout.errors import UserError
 from activescout.planning.choose import CHOICE_RULES
+from activescout.planning.objectives import OBJECTIVES
 from activescout.planning.trajectory import CAMERA_SWEEPS
 from activescout.sensing import DETECT_RULES, VISIBILITY_METHODS
 from activescout.targets import TARGET_POLICIES
@@ -167,6 +169,8 @@ class EpisodeConfig:
             "seen_reset_every",
             "predict_every",
             "evasive_edges_per_step",
+            "scoring_px",
+            "nerf_render_px",
         ):
             _require(
                 getattr(self, name) > 0,
@@ -175,6 +179,8 @@ class EpisodeConfig:
         _require(
             0 < self.detect_prob <= 1, f"--detect-prob must be in (0, 1], got {self.detect_prob}"
         )
+        _require(0 < self.hfov_deg < 180,
+                 f"--hfov-deg must be in (0, 180) degrees, got {self.hfov_deg}")
         _require(
             0 <= self.false_alarm_prob < self.detect_prob,
             "--false-alarm-prob must be in [0, detect-prob)",
@@ -203,6 +209,14 @@ class EpisodeConfig:
         _require(self.seed >= 0, f"--seed must be a non-negative integer, got {self.seed}")
         _require(self.precision in ("auto", "fp32", "bf16"),  # nerf.precision.PRECISIONS
                  f"unknown precision {self.precision!r}; choose auto, fp32 or bf16")
+        _require(
+            self.objective in OBJECTIVES,
+            f"policy {self.policy!r} with --objective-score {self.objective_score} needs "
+            f"objective {self.objective!r}; known: {', '.join(OBJECTIVES)}",
+        )
+        # The map name is checked against the map store and the NeRF profile against
+        # nerf.config.PROFILES by the runner (episode.runner, belief.factory), still
+        # before the run folder: both need more than this module may import.
 
     @property
     def uses_nerf(self) -> bool:
@@ -243,6 +257,18 @@ class EpisodeConfig:
     @property
     def total_steps(self) -> int:
         return self.survey_images + self.planning_steps * self.control_steps
+
+    @property
+    def camera_intrinsics(self) -> Intrinsics:
+        """The scout camera's: what it renders and records."""
+        return Intrinsics(self.width_px, self.height_px, self.hfov_deg)
+
+    def visibility_intrinsics(self, simulator_default: Intrinsics) -> Intrinsics:
+        """Of the depth renders that decide which cells a view sees (detections, seen
+        cells, the known map's visibility): ``visibility_px`` wide, else the simulator's."""
+        if self.visibility_px:
+            return self.camera_intrinsics.scaled(self.visibility_px)
+        return simulator_default
 
     def resolved(self) -> EpisodeConfig:
         """This config with "the profile's" (0) NeRF steps and the "auto" precision spelled
