@@ -224,7 +224,7 @@ def test_interrupted_sweep_resumes_with_only_the_missing_runs(maps_dir, one_by_o
     out = tmp_path / "cut"
     # Enough runs that the signal cannot arrive after the last: a tiny ground-truth run
     # renders nothing and can take less than the poll below.
-    cut = SweepSpec(maps=("tiny",), policies=("gt-mi", "gt-map"), seeds=tuple(range(3, 13)),
+    cut = SweepSpec(maps=("tiny",), policies=("gt-mi", "gt-map"), seeds=tuple(range(3, 23)),
                     settings=TINY)
     cmd = [sys.executable, "-m", "activescout.cli.main", "sweep", "--maps", "tiny", "--policies",
            "gt-mi,gt-map", "--seeds", ",".join(map(str, cut.seeds)), *TINY_SETS,
@@ -289,9 +289,10 @@ def test_a_ctrl_c_between_a_runs_end_and_its_record_leaves_it_complete(
 def _wait_for_first_complete(out: Path, process: subprocess.Popen, spec: SweepSpec = GRID,
                              timeout_s: float = 120):
     deadline = time.monotonic() + timeout_s
+    runs = spec.runs()  # once: hashing every config each poll starves a busy CPU's poll
     while time.monotonic() < deadline:
         assert process.poll() is None, process.stdout.read().decode()
-        for run in spec.runs():
+        for run in runs:
             if is_complete(out / run.name, run.config_hash):
                 return run
         time.sleep(0.05)
