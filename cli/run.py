@@ -36,6 +36,18 @@ def run(
         "[default: active]"
     ),
     targets: int = typer.Option(None, help="Number of targets. [default: 4]"),
+    scouts: int = typer.Option(
+        None, help="Number of scouts (known-map policies): each flies its own survey start "
+        "and leg, one filter bank takes all their views. [default: 1]"
+    ),
+    joint: str = typer.Option(
+        None, help="How several scouts plan: greedy (in turn, each by what its view adds to "
+        "the views chosen before it) or independent (each alone). [default: greedy]"
+    ),
+    scout_separation_m: float = typer.Option(
+        None, help="Least distance between two scouts' waypoints and survey starts (m). "
+        "[default: 30]"
+    ),
     seed: int = typer.Option(None, help="Seed of every random choice. [default: 88]"),
     planning_steps: int = typer.Option(None, help="Planning steps after the survey. [default: 40]"),
     control_steps: int = typer.Option(None, help="Control steps per planning step. [default: 30]"),
@@ -115,6 +127,9 @@ def run(
         policy=policy,
         target_policy=target_policy,
         targets=targets,
+        scouts=scouts,
+        joint=joint,
+        scout_separation_m=scout_separation_m,
         seed=seed,
         planning_steps=planning_steps,
         control_steps=control_steps,

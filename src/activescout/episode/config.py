@@ -43,6 +43,11 @@ OBJECTIVE_SCORES = ("exact", "reference")
 #: targets' next choice still sees the buffer as it was (the reference refreshes its
 #: list of unseen cells only at the next view).
 SEEN_RESETS = ("before", "reference")
+#: How several scouts plan (``scouts`` > 1; planning.planner.ScoutPlanner.plan_joint):
+#: ``greedy``: in turn, each scoring its views by what they add to the views the scouts
+#: before it chose; ``independent``: each alone against the same filters (the reference
+#: code's ``num_agents`` loop).
+JOINT_RULES = ("greedy", "independent")
 
 
 @dataclass(frozen=True)
@@ -53,6 +58,11 @@ class EpisodeConfig:
     evasive_edges_per_step: int = 1  # speed of the "evasive" targets, graph edges per step
     targets: int = 4
     seed: int = 88
+    # several scouts (episode.scouts): one filter bank takes all their views
+    scouts: int = 1
+    joint: str = "greedy"  # JOINT_RULES
+    # least distance between the waypoints (and survey starts) of two scouts
+    scout_separation_m: float = 30.0
     # protocol (paper, "Simulation Experiments")
     survey_images: int = 30
     survey: str = "turn"  # episode.survey.SURVEYS: turn or reference
@@ -138,6 +148,7 @@ class EpisodeConfig:
             ("camera_sweep", CAMERA_SWEEPS),
             ("survey", SURVEYS),
             ("visibility", VISIBILITY_METHODS),
+            ("joint", JOINT_RULES),
         ):
             _require(
                 getattr(self, name) in valid,
@@ -158,6 +169,7 @@ class EpisodeConfig:
         )
         for name in (
             "targets",
+            "scouts",
             "survey_images",
             "planning_steps",
             "control_steps",
@@ -189,6 +201,11 @@ class EpisodeConfig:
             0 <= self.turn_steps < self.control_steps,
             f"turn_steps must be in [0, control_steps), got {self.turn_steps}",
         )
+        _require(self.scout_separation_m >= 0,
+                 f"--scout-separation-m must be >= 0, got {self.scout_separation_m}")
+        _require(self.scouts == 1 or not self.uses_nerf,
+                 f"--scouts {self.scouts} needs a known-map policy (gt-mi, gt-map, gt-var, "
+                 "gt-random); the NeRF scouts fly alone")
         _require(self.leg_views >= 0, f"--leg-views must be >= 0, got {self.leg_views}")
         _require(self.visibility_px >= 0, f"--visibility-px must be >= 0, got {self.visibility_px}")
         _require(self.nerf_steps >= 0, f"--nerf-steps must be >= 0, got {self.nerf_steps}")

@@ -8,6 +8,15 @@ moves to its next pose, renders RGB-D, detects the targets it can see, and every
 predicts (unless the targets are stationary and ``predict_stationary`` is off) and
 updates.
 
+With ``scouts`` = K > 1 every scout has its own survey start (episode.scouts), its own
+leg each planning step (planned jointly: ScoutPlanner.plan_joint, the greedy order
+rotating by one scout each planning step) and its own view each control step; the one
+filter bank takes the detections of all scouts and the no-detection evidence of the
+union of their views (a cell counts as seen if any scout sees it) in one update per
+control step, and the targets' seen buffer is that union too. Only scout 0's camera is
+rendered and recorded: with a known-map belief nothing else needs the images (detections
+and seen cells come from line of sight), and NeRF policies fly one scout.
+
 The episode owns the one random generator; the same seed and config give the same run.
 """
 
@@ -21,7 +30,8 @@ import numpy as np
 
 from activescout.belief.base import SceneBelief
 from activescout.episode.config import EpisodeConfig
-from activescout.episode.survey import free_position_near, reference_survey_poses, survey_poses
+from activescout.episode.scouts import survey_starts
+from activescout.episode.survey import reference_survey_poses, survey_poses
 from activescout.maps import CityMap
 from activescout.planning.objectives import OBJECTIVES
 from activescout.planning.planner import Plan, ScoutPlanner
@@ -41,7 +51,8 @@ class EpisodeState:
 
     step: int = 0
     planning_step: int = -1  # -1 during the survey
-    pose: np.ndarray = field(default_factory=lambda: np.zeros(5))
+    pose: np.ndarray = field(default_factory=lambda: np.zeros(5))  # scout 0's
+    poses: np.ndarray = field(default_factory=lambda: np.zeros((1, 5)))  # (K, 5) every scout's
     target_cells: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     errors_m: list[np.ndarray] = field(default_factory=list)
 
@@ -98,15 +109,11 @@ class Episode:
         """Run to the end; returns the (steps, targets) tracking-error table."""
         cfg = self.config
         self.state.target_cells = self.targets.reset(self.rng, self.city, cfg.targets)
-        start = free_position_near(self.world, np.array(self._survey_position()))
+        starts = survey_starts(self.city.scene, self.world, cfg.scouts, cfg.scout_separation_m)
         self._targets_plan()
-        if cfg.survey == "reference":
-            poses = reference_survey_poses(start, self.city.scene, cfg.survey_images, self.rng,
-                                           self.world)
-        else:
-            poses = survey_poses(start, self.city.scene, cfg.survey_images, self.rng)
-        for pose in poses:
-            self._control_step(pose)
+        surveys = np.stack([self._survey(start) for start in starts], axis=1)  # (S, K, 5)
+        for poses in surveys:
+            self._control_step(poses)
         for k in range(cfg.planning_steps):
             self.state.planning_step = k
             reset = cfg.seen_reset_before(k)
@@ -115,36 +122,40 @@ class Episode:
             self._targets_plan()
             if reset and cfg.seen_reset == "reference":
                 self.seen.reset()
-            for pose in self._plan_leg():
-                self._control_step(pose)
+            for poses in self._plan_legs():
+                self._control_step(poses)
         return np.array(self.state.errors_m)
+
+    def _survey(self, start_m: np.ndarray) -> np.ndarray:
+        cfg = self.config
+        if cfg.survey == "reference":
+            return reference_survey_poses(start_m, self.city.scene, cfg.survey_images,
+                                          self.rng, self.world)
+        return survey_poses(start_m, self.city.scene, cfg.survey_images, self.rng)
 
     def _targets_plan(self) -> None:
         self.targets.plan(self.state.target_cells, self.seen.mask, self.rng)
 
-    def _survey_position(self) -> tuple[float, float, float]:
-        x, y, _ = self.city.scene.start_m
-        return (x, y, self.city.scene.survey_altitude_m)
-
-    def _control_step(self, pose: np.ndarray) -> None:
+    def _control_step(self, poses: np.ndarray) -> None:
+        """One control step of the scouts at ``poses`` (K, 5)."""
         timer = _Timer()
         state, cfg = self.state, self.config
         if state.step > 0:
             with timer("targets"):
                 state.target_cells = self.targets.step(state.target_cells, self.seen.mask, self.rng)
-        state.pose = pose
+        pose = poses[0]
+        state.poses, state.pose = poses, pose
         true_m = self.city.grid.points_at(self.city.scene.target_altitude_m)[state.target_cells]
         self.world.set_targets(true_m)
         with timer("render"):
             rgb, depth_m = self.world.render(pose) if self._needs_images else (None, None)
-            detections = self.world.detect(
-                pose, self.rng, detect_prob=cfg.detect_prob, intrinsics=self.visibility_intrinsics
-            )
+            detections = self._detect(poses)
+            # a cell is seen if any scout sees it; one batched call for all scouts
             visible = self.world.visible_cells(
-                pose,
+                poses,
                 intrinsics=self.visibility_intrinsics,
                 max_range_m=self.world.seen_range_m,
-            )
+            ).any(axis=0)
         with timer("filter"):
             self.tracker.step(
                 visible,
@@ -181,59 +192,99 @@ class Episode:
             timings=timer.seconds,
             estimates_by_estimator=by_estimator,
             errors_by_estimator=errors_by_estimator,
+            scout_poses=poses,
         ))
         state.step += 1
         if self.progress:
             self.progress(state.step, cfg.total_steps, float(errors_m.mean()))
 
-    def _plan_leg(self) -> np.ndarray:
-        timer = _Timer()
+    def _detect(self, poses: np.ndarray) -> list:
+        """Detections of every scout (a draw per scout and target, scouts in order), one
+        per target: the first scout's that detected it."""
+        by_target = {}
+        for pose in poses:
+            for d in self.world.detect(pose, self.rng, detect_prob=self.config.detect_prob,
+                                       intrinsics=self.visibility_intrinsics):
+                by_target.setdefault(d.target_index, d)
+        return list(by_target.values())
+
+    def _plan_legs(self) -> np.ndarray:
+        """(control_steps, K, 5) the poses of every scout's next leg."""
+        timer, cfg, state = _Timer(), self.config, self.state
         with timer("belief_update"):
             belief_metrics = self.belief.update()
         with timer("planning"):
-            delay = self.config.scored_views_delay
+            delay = cfg.scored_views_delay
             weights = (self.tracker.predicted_weights(delay) if delay
                        else self.tracker.filter_weights())
-            plan: Plan = self.planner.plan(
-                self.belief, weights, self.city.scene, self.rng, start_pose=self.state.pose
+            first = state.planning_step % cfg.scouts  # the greedy order rotates
+            plans: list[Plan] = self.planner.plan_joint(
+                self.belief, weights, self.city.scene, self.rng, cfg.scouts,
+                start_poses=state.poses,
+                order=[(first + j) % cfg.scouts for j in range(cfg.scouts)],
+                joint=cfg.joint, separation_m=cfg.scout_separation_m,
             )
         with timer("trajectory"):
-            trajectory = plan_trajectory(
-                self.state.pose,
-                plan.goal,
-                self.belief,
-                n_steps=self.config.control_steps,
-                turn_steps=self.config.turn_steps,
-                rng=self.rng,
-            )
-            if self.config.camera_sweep == "reference":
-                trajectory.poses = reference_camera_sweep(
-                    trajectory.poses, self.state.pose, plan.goal, self.config.turn_steps,
-                    self.rng,
-                )
-            poses = self._clear_of_buildings(trajectory.poses)
+            trajectories = [self._trajectory(start, plan.goal)
+                            for start, plan in zip(state.poses, plans, strict=True)]
+            legs = np.stack([self._clear_of_buildings(t.poses, start)
+                             for t, start in zip(trajectories, state.poses, strict=True)], axis=1)
         with timer("snapshot"):
-            snapshot = self.belief.snapshot(self.state.pose)
-        self.recorder.belief_snapshot(self.state.step, self.state.pose, snapshot)
+            snapshot = self.belief.snapshot(state.pose)
+        self.recorder.belief_snapshot(state.step, state.pose, snapshot)
         # "planning" keeps the rest: candidates, detection terms, the choice
+        plan = plans[0]
         timer.seconds.update(plan.seconds)
         timer.seconds["planning"] -= sum(plan.seconds.values())
         self.recorder.planning_step(
-            self.state.step,
-            self.state.planning_step,
+            state.step,
+            state.planning_step,
             plan,
-            trajectory,
+            trajectories[0],
             belief_metrics,
             timer.seconds,
         )
-        return poses
+        for k in range(1, cfg.scouts):
+            self.recorder.scout_plan(state.step, k, plans[k], trajectories[k])
+        self._warn_close_legs(legs)
+        return legs
 
-    def _clear_of_buildings(self, poses: np.ndarray) -> np.ndarray:
-        """The simulator never lets the scout into a real building, whatever its belief."""
+    def _trajectory(self, start_pose: np.ndarray, goal: np.ndarray):
+        cfg = self.config
+        trajectory = plan_trajectory(
+            start_pose,
+            goal,
+            self.belief,
+            n_steps=cfg.control_steps,
+            turn_steps=cfg.turn_steps,
+            rng=self.rng,
+        )
+        if cfg.camera_sweep == "reference":
+            trajectory.poses = reference_camera_sweep(
+                trajectory.poses, start_pose, goal, cfg.turn_steps, self.rng,
+            )
+        return trajectory
+
+    def _warn_close_legs(self, legs: np.ndarray) -> None:
+        """Waypoints keep ``scout_separation_m`` apart; the paths between them are not
+        planned around each other, so a pass closer than that at one control step is
+        recorded as a warning (never with one scout)."""
+        if legs.shape[1] < 2 or not self.config.scout_separation_m:
+            return
+        gaps = np.linalg.norm(legs[:, :, None, :3] - legs[:, None, :, :3], axis=-1)
+        gaps[:, np.arange(legs.shape[1]), np.arange(legs.shape[1])] = np.inf
+        closest = float(gaps.min())
+        if closest < self.config.scout_separation_m:
+            self.recorder.warn(self.state.step, f"two scouts pass {closest:.1f} m apart on "
+                               f"this leg (under --scout-separation-m "
+                               f"{self.config.scout_separation_m:g})")
+
+    def _clear_of_buildings(self, poses: np.ndarray, start_pose: np.ndarray) -> np.ndarray:
+        """The simulator never lets a scout into a real building, whatever its belief."""
         inside = self.city.inside_building(poses[:, :3])
         if inside.any():
             poses = poses.copy()
-            last_free = self.state.pose
+            last_free = start_pose
             for i in range(len(poses)):  # rare (a NeRF belief that is wrong): hold position
                 if inside[i]:
                     poses[i, :3] = last_free[:3]

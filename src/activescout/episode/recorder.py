@@ -75,6 +75,8 @@ class EpisodeRecorder:
         self._filters(step, r.filter_weights, r.filter_target_ids)
         seen = self.grid.points_at(0.5)[np.asarray(r.visible, dtype=bool)]
         self.log.points(topics.VISIBLE_CELLS, step, seen)
+        for k, pose in enumerate(self._extra_poses(r), start=1):
+            self.log.pose(topics.extra_scout(k, "pose"), step, pose)
         self.log.end_step()
         timings = {**r.timings, "recording": time.perf_counter() - t0}
         row = self._row(r, timings)
@@ -107,6 +109,9 @@ class EpisodeRecorder:
             "phase": "survey" if planning_step < 0 else "plan",
         }
         row.update({name: float(v) for name, v in zip(POSE_FIELDS, r.pose, strict=True)})
+        for k, pose in enumerate(self._extra_poses(r), start=1):  # x_m_1, y_m_1, ...
+            row.update({f"{name}_{k}": float(v)
+                        for name, v in zip(POSE_FIELDS, pose, strict=True)})
         for i, (t, e, err) in enumerate(zip(r.true_m, r.estimates_m, r.errors_m, strict=True)):
             row.update(
                 {
@@ -163,6 +168,19 @@ class EpisodeRecorder:
             **{f"time_{k}_s": timings.get(k, 0.0) for k in PLAN_PHASES},
             **{f"belief_{k}": belief_metrics.get(k, np.nan) for k in self._belief_names},
         }
+
+    @staticmethod
+    def _extra_poses(r: ControlStep) -> np.ndarray:
+        """(K - 1, 5) the poses of scouts 1.. (none with one scout)."""
+        return np.zeros((0, 5)) if r.scout_poses is None else np.asarray(r.scout_poses)[1:]
+
+    def scout_plan(self, step: int, scout: int, plan, trajectory) -> None:
+        """Scout ``scout`` >= 1: its goal and trajectory under its own topics (planning.csv
+        and metrics.csv's planning columns hold scout 0's)."""
+        self.log.points(topics.extra_scout(scout, "goal"), step, plan.goal[None, :3])
+        self.log.points(topics.extra_scout(scout, "trajectory"), step, trajectory.poses[:, :3])
+        for message in trajectory.warnings:
+            self.warn(step, f"scout {scout}: {message}")
 
     def belief_snapshot(self, step: int, pose: np.ndarray, snapshot: dict) -> None:
         """The belief's view of the scene (NeRF render at the scout's pose, occupancy)."""

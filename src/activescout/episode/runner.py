@@ -14,6 +14,7 @@ from activescout.camera import DEPTH_KIND, SKY_DEPTH_M
 from activescout.episode.config import EpisodeConfig
 from activescout.episode.loop import Episode, ProgressFn, world_for
 from activescout.episode.recorder import EpisodeRecorder
+from activescout.episode.scouts import survey_starts
 from activescout.errors import UserError
 from activescout.maps import CityMap, load_city
 from activescout.recording import run_folder as rf
@@ -44,6 +45,8 @@ def run_episode(
     city = city or _load_map(config.map)
     world = world_for(config, city)
     belief = make_belief(config, world)
+    # several scouts: refuse a map without room for their survey starts before the folder
+    survey_starts(city.scene, world, config.scouts, config.scout_separation_m)
     run_dir = rf.prepare_run_dir(run_dir, force)
     rf.write_json(run_dir / rf.CONFIG, _resolved_config(config))
     if config.uses_nerf:

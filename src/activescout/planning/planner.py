@@ -16,7 +16,7 @@ import numpy as np
 from activescout.belief.base import SCENE_TERMS, SceneBelief
 from activescout.planning.candidates import sample_candidates
 from activescout.planning.choose import choose
-from activescout.planning.objectives import Objective, reference_choice
+from activescout.planning.objectives import Objective, binary_entropy, reference_choice
 
 
 @dataclass
@@ -66,7 +66,71 @@ class ScoutPlanner:
         is the expectation of the objective over its particles. With ``leg_views`` and
         ``start_pose``, a candidate's visibility also counts what the scout sees on its
         way there (:func:`leg_visibility`)."""
-        particles = sample_candidates(
+        starts = None if start_pose is None else np.asarray(start_pose, dtype=float)[None]
+        return self.plan_joint(belief, weights, scene, rng, 1, start_poses=starts)[0]
+
+    def plan_joint(
+        self,
+        belief: SceneBelief,
+        weights: np.ndarray,
+        scene,
+        rng: np.random.Generator,
+        n_scouts: int,
+        start_poses: np.ndarray | None = None,
+        order: list[int] | None = None,
+        joint: str = "greedy",
+        separation_m: float = 0.0,
+    ) -> list[Plan]:
+        """One plan per scout (in scout order), each as :meth:`plan` scores them.
+
+        Every scout draws its own candidates; the visibility of all scouts' candidates is
+        one batched call. The scouts then choose in ``order`` (default 0..K-1). A
+        candidate waypoint closer than ``separation_m`` to a waypoint chosen by an earlier
+        scout is dropped before scoring (:func:`far_enough`; if that drops them all, the
+        one farthest from those waypoints is kept).
+
+        ``joint="greedy"`` (sequential greedy): the first scout scores its candidates as a
+        single scout does; scout j scores candidate c by the marginal gain of the joint
+        observation, ``objective(chosen + c) - objective(chosen)``, where ``chosen`` are
+        the (particle-averaged) views the scouts before it chose (:func:`joint_gain`).
+        For ``mi`` and ``var`` the joint observation is every scout's own detect /
+        no-detect outcome (conditionally independent given the target's cell), and the
+        gain is exact; for the other objectives it is the noisy-or union of the views.
+        The information of conditionally independent observations is monotone submodular
+        in the set of views for a fixed filter (a view adds less to views that already
+        cover its cells), and the greedy choice of a monotone submodular set function is
+        within 1 - 1/e of the best joint choice (Nemhauser, Wolsey and Fisher, 1978), at
+        K times the cost of one scout's scoring instead of W^K joint candidates. The
+        scene term (NeRF beliefs) is each scout's own. ``joint="independent"``: every
+        scout scores its candidates alone against the same filters (two scouts may pick
+        the same view), the baseline the greedy rule must beat."""
+        order = list(range(n_scouts)) if order is None else list(order)
+        particles = np.stack([self._sample(belief, scene, rng) for _ in range(n_scouts)])
+        t0 = time.perf_counter()
+        visibility = self._visibility(belief, particles, start_poses, weights.shape[1])
+        seconds = {"visibility": time.perf_counter() - t0, "scene_scoring": 0.0}
+        plans: dict[int, Plan] = {}
+        chosen_views: list[np.ndarray] = []  # (N,) each, greedy only
+        for k in order:
+            taken = np.array([plans[j].goal for j in plans]).reshape(-1, 5)
+            keep = far_enough(particles[k, :, 0], taken, separation_m)
+            if not keep.any():
+                gaps = np.linalg.norm(particles[k, :, None, 0, :3] - taken[None, :, :3], axis=-1)
+                keep[np.argmax(gaps.min(axis=1))] = True
+            own = particles[k][keep]
+            own_visibility = None if visibility is None else visibility[k][keep]
+            plan = self._score_and_choose(belief, weights, rng, own, own_visibility,
+                                          chosen_views if joint == "greedy" else [])
+            plans[k] = plan
+            seconds["scene_scoring"] += plan.seconds.pop("scene_scoring")
+            if own_visibility is not None:
+                chosen_views.append(own_visibility[plan.chosen].mean(axis=0))
+        out = [plans[k] for k in range(n_scouts)]
+        out[0].seconds = seconds  # the planning step's timings, once
+        return out
+
+    def _sample(self, belief: SceneBelief, scene, rng: np.random.Generator) -> np.ndarray:
+        return sample_candidates(
             rng,
             belief,
             bounds_xy_m=(scene.grid_x_m, scene.grid_y_m),
@@ -74,42 +138,67 @@ class ScoutPlanner:
             n_waypoints=self.n_waypoints,
             n_particles=self.n_particles,
         )
-        flat = particles.reshape(-1, 5)
-        t0 = time.perf_counter()
-        if self.objective.needs_visibility:
-            visibility = belief.visible_cells_turn(flat)
-            if self.leg_views and start_pose is not None:
-                on_way = leg_visibility(belief, start_pose, particles[:, 0], self.leg_views,
-                                        weights.shape[1])
-                visibility = 1.0 - (1.0 - visibility) * np.repeat(
-                    1.0 - on_way, self.n_particles, axis=0)
-            t1 = time.perf_counter()
-            detection = self.objective.detection_terms(
-                weights, visibility, self.detect_prob, self.false_alarm_prob, rng,
-                cells_xy_m=self.cells_xy_m,
-            )
-        else:  # a uniform draw: no view is rendered
-            t1 = time.perf_counter()
-            detection = np.zeros((len(flat), len(weights)))
-        detection = detection.reshape(self.n_waypoints, self.n_particles, -1).mean(axis=1)
+
+    def _visibility(self, belief: SceneBelief, particles: np.ndarray,
+                    start_poses: np.ndarray | None, n_cells: int) -> np.ndarray | None:
+        """(K, W, P, N) visibility of every scout's candidate particles (K, W, P, 5), in one
+        call for all scouts; with ``leg_views``, united with each scout's leg there."""
+        if not self.objective.needs_visibility:  # a uniform draw: no view is rendered
+            return None
+        n_scouts = len(particles)
+        visibility = belief.visible_cells_turn(particles.reshape(-1, 5))
+        visibility = visibility.reshape(n_scouts, self.n_waypoints, self.n_particles, -1)
+        if self.leg_views and start_poses is not None:
+            on_way = np.stack([
+                leg_visibility(belief, start_poses[k], particles[k, :, 0], self.leg_views,
+                               n_cells)
+                for k in range(n_scouts)
+            ])
+            visibility = 1.0 - (1.0 - visibility) * (1.0 - on_way[:, :, None, :])
+        return visibility
+
+    def _score_and_choose(self, belief: SceneBelief, weights: np.ndarray,
+                          rng: np.random.Generator, particles: np.ndarray,
+                          visibility: np.ndarray | None,
+                          chosen_views: list[np.ndarray]) -> Plan:
+        """The plan of one scout's candidates (W', P, 5) with visibility (W', P, N):
+        detection terms (the marginal gain over ``chosen_views``, (N,) each, if any),
+        scene terms, scores and the choice."""
+        n_waypoints = len(particles)
+        if visibility is None:
+            detection = np.zeros((n_waypoints * self.n_particles, len(weights)))
+        else:
+            flat_visibility = visibility.reshape(n_waypoints * self.n_particles, -1)
+            if not chosen_views:
+                detection = self._detection(weights, flat_visibility, rng)
+            else:
+                detection = joint_gain(self, weights, flat_visibility, np.array(chosen_views),
+                                       rng)
+        detection = detection.reshape(n_waypoints, self.n_particles, -1).mean(axis=1)
         t2 = time.perf_counter()
-        scene_terms = self._scene_terms(belief, flat)
+        scene_terms = self._scene_terms(belief, particles.reshape(-1, 5))
         t3 = time.perf_counter()
         scores = self._scores(detection, scene_terms)
         if self.choice_rule == "reference-softmax":
             chosen = reference_choice(detection, rng)
         else:
             chosen = choose(scores, rng, rule=self.choice_rule, temperature=self.temperature)
-        seconds = {"visibility": t1 - t0, "scene_scoring": t3 - t2}
         return Plan(particles, particles[:, 0], detection, scene_terms, scores, int(chosen),
-                    seconds)
+                    {"scene_scoring": t3 - t2})
+
+    def _detection(self, weights: np.ndarray, visibility: np.ndarray,
+                   rng: np.random.Generator) -> np.ndarray:
+        return self.objective.detection_terms(
+            weights, visibility, self.detect_prob, self.false_alarm_prob, rng,
+            cells_xy_m=self.cells_xy_m,
+        )
 
     def _scene_terms(self, belief: SceneBelief, flat_poses: np.ndarray) -> dict[str, np.ndarray]:
         if not self.objective.scene_terms:  # the greedy baseline looks at targets only
-            return {term: np.zeros(self.n_waypoints) for term in SCENE_TERMS}
+            return {term: np.zeros(len(flat_poses) // self.n_particles) for term in SCENE_TERMS}
         per_pose = belief.scene_information(flat_poses)
         return {
-            term: per_pose[term].reshape(self.n_waypoints, self.n_particles).mean(axis=1)
+            term: per_pose[term].reshape(-1, self.n_particles).mean(axis=1)
             for term in SCENE_TERMS
         }
 
@@ -134,3 +223,99 @@ def leg_visibility(belief: SceneBelief, start_pose: np.ndarray, waypoints: np.nd
         seen[free] = belief.visible_cells_turn(flat[free])
     missed = (1.0 - seen).reshape(len(waypoints), n_views, -1).prod(axis=1)
     return 1.0 - missed
+
+
+def far_enough(waypoints: np.ndarray, taken: np.ndarray, separation_m: float) -> np.ndarray:
+    """(W,) bool: the waypoints (W, >=3) at least ``separation_m`` (3-D distance) from
+    every one of ``taken`` (T, >=3), those other scouts already chose (all True if none)."""
+    taken = np.asarray(taken, dtype=float).reshape(-1, np.shape(waypoints)[-1])
+    if not len(taken):
+        return np.ones(len(waypoints), dtype=bool)
+    gaps = np.linalg.norm(waypoints[:, None, :3] - taken[None, :, :3], axis=-1)
+    return (gaps >= separation_m).all(axis=1)
+
+
+def joint_gain(planner: ScoutPlanner, weights: np.ndarray, visibility: np.ndarray,
+               chosen: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """(C, F) what each candidate view (visibility (C, N)) adds to the views ``chosen``
+    (m, N) by the planner's objective: exact for ``mi`` and ``var``, whose joint
+    observation is one detect / no-detect outcome per view; for the other objectives the
+    objective of the noisy-or union of the views minus that of the chosen ones.
+
+    The union is no stand-in for ``mi`` or ``var``: "detected by some scout" tells less
+    than each scout's own outcome, and two views that together cover the whole filter
+    leave that one outcome uninformative, so the union's gain of a complementary view can
+    be negative (tests/test_scouts.py)."""
+    pd, pf = planner.detect_prob, planner.false_alarm_prob
+    if planner.objective.name == "mi":
+        return joint_information_gain(weights, pf + (pd - pf) * visibility,
+                                      pf + (pd - pf) * chosen)
+    if planner.objective.name == "var":
+        return joint_variance_gain(weights, pf + (pd - pf) * visibility,
+                                   pf + (pd - pf) * chosen, planner.cells_xy_m)
+    union = 1.0 - (1.0 - visibility) * np.prod(1.0 - chosen, axis=0)[None]
+    before = 1.0 - np.prod(1.0 - chosen, axis=0)[None]
+    return planner._detection(weights, union, rng) - planner._detection(weights, before, rng)
+
+
+def outcome_likelihoods(chosen_q: np.ndarray) -> np.ndarray:
+    """(2^m, N) the probability of every joint detect / no-detect outcome of m views with
+    per-cell detection probabilities ``chosen_q`` (m, N), given the target in each cell
+    (the views' outcomes are independent given the cell)."""
+    likelihoods = np.ones((1, chosen_q.shape[1]))
+    for q in chosen_q:
+        likelihoods = np.concatenate([likelihoods * q, likelihoods * (1.0 - q)])
+    return likelihoods
+
+
+def _split(weights: np.ndarray, q: np.ndarray, chosen_q: np.ndarray):
+    """Per filter f, outcome o of the chosen views and candidate c: the filter's mass
+    times the outcome's likelihood (F, M, N), and P(o, z_c = 1) (F, M, C), P(o) (F, M)."""
+    masses = weights[:, None, :] * outcome_likelihoods(chosen_q)[None]
+    return masses, masses @ q.T, masses.sum(axis=2)
+
+
+def joint_information_gain(weights: np.ndarray, q: np.ndarray,
+                           chosen_q: np.ndarray) -> np.ndarray:
+    """(C, F) nats: I(X; Z_chosen, z_c) - I(X; Z_chosen) for each candidate c, with
+    ``q`` (C, N) and ``chosen_q`` (m, N) the probability of a detection per cell. The
+    outcomes are independent given X, so H(Z | X) adds ``sum_c w_c h(q_c)`` per view and
+    the gain is ``H(Z_chosen, z_c) - H(Z_chosen) - sum_n w_n h(q_cn)``; with no chosen
+    view it is :func:`~activescout.planning.objectives.detection_information`."""
+    _, p_detect, p_outcome = _split(weights, q, chosen_q)
+    p_miss = np.maximum(p_outcome[..., None] - p_detect, 0.0)
+    joint_h = -(_xlogx(p_detect) + _xlogx(p_miss)).sum(axis=1)  # (F, C)
+    chosen_h = -_xlogx(p_outcome).sum(axis=1)  # (F,)
+    noise_h = weights @ binary_entropy(q).T  # (F, C)
+    return np.maximum(joint_h - chosen_h[:, None] - noise_h, 0.0).T  # >= 0: clip rounding
+
+
+def joint_variance_gain(weights: np.ndarray, q: np.ndarray, chosen_q: np.ndarray,
+                        cells_xy_m: np.ndarray) -> np.ndarray:
+    """(C, F) m^2: the expected reduction of each filter's posterior variance by the
+    outcomes of the chosen views and candidate c, minus that by the chosen views alone.
+    By the law of total variance a set of outcomes o reduces it by
+    ``sum_o |S_o - P_o mu|^2 / P_o`` (``P_o``: the outcome's probability, ``S_o``: its
+    mass-weighted cell positions); with no chosen view this is
+    :func:`~activescout.planning.objectives.expected_variance_reduction`."""
+    masses, p_detect, p_outcome = _split(weights, q, chosen_q)
+    mean_xy = weights @ cells_xy_m  # (F, 2)
+    s_outcome = masses @ cells_xy_m  # (F, M, 2)
+    s_detect = np.stack([(masses * cells_xy_m[:, d]) @ q.T for d in range(2)], axis=-1)
+    before = _spread_of_means(s_outcome, p_outcome, mean_xy[:, None]).sum(axis=1)  # (F,)
+    after = (_spread_of_means(s_detect, p_detect, mean_xy[:, None, None])
+             + _spread_of_means(s_outcome[:, :, None] - s_detect,
+                                p_outcome[..., None] - p_detect, mean_xy[:, None, None]))
+    return np.maximum(after.sum(axis=1) - before[:, None], 0.0).T
+
+
+def _spread_of_means(s: np.ndarray, p: np.ndarray, mean_xy: np.ndarray) -> np.ndarray:
+    """``|S - P mu|^2 / P`` per outcome (0 where the outcome has no probability)."""
+    squared = ((s - p[..., None] * mean_xy) ** 2).sum(axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(p > 1e-12, squared / p, 0.0)
+
+
+def _xlogx(p: np.ndarray) -> np.ndarray:
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(p > 0.0, p * np.log(np.where(p > 0.0, p, 1.0)), 0.0)

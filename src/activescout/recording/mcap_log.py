@@ -181,10 +181,15 @@ class EpisodeLog:
             ),
             step,
         )
+        self.pose(topics.SCOUT_POSE, step, pose)
+
+    def pose(self, topic: str, step: int, pose: np.ndarray) -> None:
+        """The camera pose (5,) as a PoseInFrame in the world frame (optical axes)."""
+        c2w = pose_to_matrix(pose) @ GL_TO_OPTICAL
         self.write(
-            topics.SCOUT_POSE,
+            topic,
             PoseInFrame(
-                timestamp=stamp,
+                timestamp=_stamp(step),
                 frame_id=WORLD,
                 pose={"position": _vec(c2w[:3, 3]), "orientation": _quat(c2w[:3, :3])},
             ),

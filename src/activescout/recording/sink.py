@@ -36,6 +36,8 @@ class ControlStep:
     #: every estimator's (targets, 2) estimates and (targets,) errors, by name
     estimates_by_estimator: dict[str, np.ndarray] = field(default_factory=dict)
     errors_by_estimator: dict[str, np.ndarray] = field(default_factory=dict)
+    #: (K, 5) the pose of every scout, row 0 = ``pose``; None: one scout, at ``pose``
+    scout_poses: np.ndarray | None = None
 
 
 class Recorder(Protocol):
@@ -50,6 +52,10 @@ class Recorder(Protocol):
                       belief_metrics: dict[str, float], timings: dict[str, float]) -> None:
         """The plan (``planning.planner.Plan``) and trajectory of the leg that starts at
         control step ``step``."""
+
+    def scout_plan(self, step: int, scout: int, plan: Any, trajectory: Any) -> None:
+        """The plan and trajectory of scout ``scout`` >= 1 (several scouts; scout 0's go to
+        :meth:`planning_step`). A sink without this method is skipped."""
 
     def belief_snapshot(self, step: int, pose: np.ndarray, snapshot: dict) -> None:
         """What the belief shows of the scene (``SceneBelief.snapshot``)."""
@@ -90,6 +96,12 @@ class TeeRecorder:
         self._recorder.planning_step(*args)
         self._fan_out(step, lambda sink: sink.planning_step(*args))
 
+    def scout_plan(self, step: int, scout: int, plan, trajectory) -> None:
+        self._recorder.scout_plan(step, scout, plan, trajectory)
+        # a sink that shows one scout (no scout_plan) skips the others
+        self._fan_out(step, lambda sink: getattr(sink, "scout_plan", _skip)(
+            step, scout, plan, trajectory))
+
     def belief_snapshot(self, step: int, pose: np.ndarray, snapshot: dict) -> None:
         self._recorder.belief_snapshot(step, pose, snapshot)
         self._fan_out(step, lambda sink: sink.belief_snapshot(step, pose, snapshot))
@@ -113,3 +125,7 @@ class TeeRecorder:
             except Exception as exc:  # a live viewer must never break the recording
                 self._sinks.remove(sink)
                 self._recorder.warn(step, f"live sink {type(sink).__name__} dropped: {exc}")
+
+
+def _skip(*_args) -> None:
+    """What a sink without an optional method does."""

@@ -29,6 +29,20 @@ NERF_OCCUPIED = f"{NERF_CAMERA}/occupied"
 
 LOG = "/log"  # warnings and notes
 
+
+def extra_scout(k: int, name: str) -> str:
+    """Topic ``name`` of scout ``k`` >= 1 of a run with several (``/scout_1/pose``); scout
+    0 keeps the topics above, so a one-scout run's log is the same with or without it."""
+    if k < 1:
+        raise ValueError(f"scout 0 has the plain topics; extra scouts are 1, 2, ..., got {k}")
+    return f"/scout_{k}/{name}"
+
+
+#: Of every extra scout: its pose (PoseInFrame) every control step, its goal and
+#: trajectory (point clouds) every planning step. Their camera is not rendered (episode.loop).
+EXTRA_SCOUT_STEP = ("pose",)
+EXTRA_SCOUT_PLAN = ("goal", "trajectory")
+
 #: Written every control step, in this order.
 STEP_TOPICS = (CAMERA_RGB, CAMERA_DEPTH, CAMERA_CALIBRATION, TF, SCOUT_POSE, TARGETS_TRUE,
                TARGETS_ESTIMATE, FILTERS, VISIBLE_CELLS)

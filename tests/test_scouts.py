@@ -1,0 +1,281 @@
+"""Several scouts (``scouts`` = K): their survey starts, joint planning by sequential
+greedy, their separation, one filter bank for all views, and what a run records."""
+
+from collections import Counter
+from types import SimpleNamespace
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from activescout.belief.base import SCENE_TERMS
+from activescout.episode.config import EpisodeConfig
+from activescout.episode.runner import run_episode
+from activescout.episode.scouts import survey_starts
+from activescout.errors import UserError
+from activescout.planning.objectives import (
+    OBJECTIVES,
+    detection_information,
+    expected_variance_reduction,
+)
+from activescout.planning.planner import (
+    ScoutPlanner,
+    far_enough,
+    joint_information_gain,
+    joint_variance_gain,
+)
+from activescout.recording.mcap_log import read_log
+from activescout.recording.topics import GOAL, extra_scout
+
+PD, PF = 0.95, 1e-3
+
+
+# -- configuration and bad input ----------------------------------------------------------
+@pytest.mark.parametrize("changes, message", [
+    (dict(scouts=0), "--scouts must be positive, got 0"),
+    (dict(scouts=-2), "--scouts must be positive, got -2"),
+    (dict(joint="together"), "unknown --joint 'together'"),
+    (dict(scout_separation_m=-1.0), "--scout-separation-m must be >= 0"),
+    (dict(scouts=2, policy="nerf-mi"), "the NeRF scouts fly alone"),
+])
+def test_bad_scout_settings_are_refused(changes, message):
+    with pytest.raises(UserError, match=message):
+        EpisodeConfig(**changes)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--scouts", "0"], "--scouts must be positive, got 0"),
+    (["--scouts", "-1"], "--scouts must be positive, got -1"),
+    (["--joint", "together"], "unknown --joint 'together'"),
+])
+def test_cli_refuses_bad_scout_counts_before_the_run_folder(monkeypatch, cli, tmp_path, args,
+                                                             message):
+    monkeypatch.chdir(tmp_path)
+    code, err = cli("run", "--policy", "gt-mi", "--run-dir", "run", *args)
+    assert code == 2
+    assert len(err) == 1 and err[0].startswith("error: ") and message in err[0]
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_cli_refuses_a_count_that_is_no_integer(monkeypatch, cli, tmp_path):
+    monkeypatch.chdir(tmp_path)
+    code, _ = cli("run", "--policy", "gt-mi", "--run-dir", "run", "--scouts", "1.5")
+    assert code == 2 and list(tmp_path.iterdir()) == []
+
+
+def test_more_scouts_than_separated_starts_is_refused_without_a_run_folder(
+        tmp_path, small_city, tiny_config):
+    config = tiny_config.override(scouts=8, scout_separation_m=150.0)  # a 100 m circle
+    with pytest.raises(UserError, match="--scouts 8: only survey starts"):
+        run_episode(config, tmp_path / "run", city=small_city)
+    assert not (tmp_path / "run").exists()
+
+
+def test_survey_starts_are_free_distinct_and_one_scout_starts_at_the_scene_start(small_city):
+    scene = small_city.scene
+    one = survey_starts(scene, small_city, 1, 30.0)
+    assert one.shape == (1, 3)
+    assert one[0] == pytest.approx([*scene.start_m[:2], scene.survey_altitude_m])
+    starts = survey_starts(scene, small_city, 5, 30.0)
+    assert small_city.is_free(starts).all()
+    gaps = np.linalg.norm(starts[:, None] - starts[None], axis=-1)[np.triu_indices(5, 1)]
+    assert gaps.min() >= 30.0
+    (x0, x1), (y0, y1) = scene.grid_x_m, scene.grid_y_m
+    assert ((starts[:, 0] > x0) & (starts[:, 0] < x1)
+            & (starts[:, 1] > y0) & (starts[:, 1] < y1)).all()
+
+
+# -- the joint objective ------------------------------------------------------------------
+def _problem(seed=0, n=40, f=3, c=6):
+    rng = np.random.default_rng(seed)
+    weights = rng.random((f, n)) ** 3
+    weights /= weights.sum(axis=1, keepdims=True)
+    visibility = (rng.random((c, n)) > 0.6).astype(float)
+    return weights, visibility, rng.normal(0.0, 100.0, (n, 2))
+
+
+def _q(visibility):
+    return PF + (PD - PF) * visibility
+
+
+def test_joint_gains_with_no_chosen_view_are_the_single_view_objectives():
+    weights, visibility, xy = _problem()
+    none = np.zeros((0, weights.shape[1]))
+    np.testing.assert_allclose(joint_information_gain(weights, _q(visibility), none),
+                               detection_information(weights, visibility, PD, PF), atol=1e-12)
+    np.testing.assert_allclose(joint_variance_gain(weights, _q(visibility), none, xy),
+                               expected_variance_reduction(weights, visibility, PD, PF, xy),
+                               rtol=1e-9, atol=1e-6)
+
+
+def _brute_force(weights, qs, xy):
+    """MI (nats) and variance reduction (m^2) of the joint outcome of views qs (m, N),
+    summed over every outcome, per filter."""
+    m = len(qs)
+    info, var = np.zeros(len(weights)), np.zeros(len(weights))
+    noise = -(qs * np.log(qs) + (1 - qs) * np.log(1 - qs)).sum(axis=0)
+    for f, w in enumerate(weights):
+        mean = w @ xy
+        for outcome in np.ndindex(*(2,) * m):
+            lik = np.prod([q if z else 1 - q for q, z in zip(qs, outcome, strict=True)], axis=0)
+            p = (w * lik).sum()
+            info[f] -= p * np.log(p)
+            var[f] += ((w * lik) @ xy - p * mean) @ ((w * lik) @ xy - p * mean) / p
+        info[f] -= w @ noise
+    return info, var
+
+
+def test_joint_gains_are_the_chain_rule_of_the_brute_force_joint_objective():
+    weights, visibility, xy = _problem(seed=3, c=3)
+    q = _q(visibility)
+    info_2, var_2 = _brute_force(weights, q[:2], xy)
+    info_3, var_3 = _brute_force(weights, q, xy)
+    np.testing.assert_allclose(joint_information_gain(weights, q[2:], q[:2])[0],
+                               info_3 - info_2, rtol=1e-9)
+    np.testing.assert_allclose(joint_variance_gain(weights, q[2:], q[:2], xy)[0],
+                               var_3 - var_2, rtol=1e-7)
+
+
+def test_information_of_views_is_submodular_and_a_second_look_elsewhere_pays_more():
+    weights = np.full((1, 8), 1 / 8)
+    first, same, other = (np.repeat(np.eye(4)[i], 2)[None] for i in (0, 0, 1))
+    alone = detection_information(weights, other, PD, PF)[0, 0]
+    after_same = joint_information_gain(weights, _q(same), _q(first))[0, 0]
+    after_other = joint_information_gain(weights, _q(other), _q(first))[0, 0]
+    assert 0 < after_same < after_other < alone  # monotone, diminishing returns
+
+
+def test_the_union_outcome_is_no_stand_in_for_the_scouts_own_outcomes():
+    """Two views that cover the whole filter: "detected by some scout" tells nothing of
+    where the target is, each scout's own outcome tells which half."""
+    weights = np.full((1, 4), 0.25)
+    left, right = np.array([[1.0, 1, 0, 0]]), np.array([[0.0, 0, 1, 1]])
+    assert joint_information_gain(weights, _q(right), _q(left))[0, 0] > 0.05
+    union = detection_information(weights, np.ones((1, 4)), PD, PF)[0, 0]
+    assert union - detection_information(weights, left, PD, PF)[0, 0] < 0
+
+
+# -- the joint planner ------------------------------------------------------------------
+class QuarterBelief:
+    """A known map of 8 cells where a view sees the 2 cells of its quarter of x."""
+
+    needs_images = False
+
+    def is_free(self, points):
+        return np.ones(np.shape(points)[:-1], dtype=bool)
+
+    def visible_cells_turn(self, poses):
+        return np.repeat(np.eye(4)[_quarter(np.asarray(poses)[:, 0])], 2, axis=1)
+
+
+    def scene_information(self, poses):
+        return {term: np.zeros(len(poses)) for term in SCENE_TERMS}
+
+
+def _quarter(x_m):
+    return np.clip(((np.asarray(x_m) + 100.0) // 50.0).astype(int), 0, 3)
+
+
+SCENE = SimpleNamespace(grid_x_m=(-100.0, 100.0), grid_y_m=(-100.0, 100.0),
+                        waypoint_altitude_m=(50.0, 60.0))
+
+
+def _planner(objective="mi", **options):
+    xy = np.column_stack([np.linspace(-90, 90, 8), np.zeros(8)])
+    return ScoutPlanner(objective=OBJECTIVES[objective], lambda_=1.0, choice_rule="argmax",
+                        detect_prob=PD, false_alarm_prob=PF, n_waypoints=20, n_particles=1,
+                        cells_xy_m=xy, **options)
+
+
+@pytest.mark.parametrize("objective", ["mi", "var", "map"])
+def test_greedy_scouts_split_the_filter_and_independent_ones_need_not(objective):
+    belief, weights = QuarterBelief(), np.full((1, 8), 1 / 8)
+    sides = {}
+    for joint in ("greedy", "independent"):
+        sides[joint] = []
+        for seed in range(12):
+            plans = _planner(objective).plan_joint(belief, weights, SCENE,
+                                                   np.random.default_rng(seed), 2, joint=joint)
+            sides[joint].append(_quarter(plans[0].goal[0]) != _quarter(plans[1].goal[0]))
+    assert all(sides["greedy"])
+    assert not all(sides["independent"])
+
+
+def test_the_first_scout_of_a_joint_plan_plans_as_a_single_scout():
+    belief, weights = QuarterBelief(), np.array([[0.5, 0.2, 0.1, 0.1, 0.05, 0.05, 0.0, 0.0]])
+    alone = _planner().plan(belief, weights, SCENE, np.random.default_rng(4))
+    joint = _planner().plan_joint(belief, weights, SCENE, np.random.default_rng(4), 1)[0]
+    np.testing.assert_array_equal(alone.scores, joint.scores)
+    assert alone.chosen == joint.chosen
+
+
+@pytest.mark.parametrize("joint", ["greedy", "independent"])
+def test_chosen_waypoints_keep_the_separation_and_violating_candidates_are_dropped(joint):
+    belief, weights = QuarterBelief(), np.full((1, 8), 1 / 8)
+    for seed in range(8):
+        plans = _planner().plan_joint(belief, weights, SCENE, np.random.default_rng(seed), 3,
+                                      order=[2, 0, 1], joint=joint, separation_m=60.0)
+        goals = np.array([p.goal for p in plans])
+        gaps = np.linalg.norm(goals[:, None, :3] - goals[None, :, :3], axis=-1)
+        assert gaps[np.triu_indices(3, 1)].min() >= 60.0
+        assert len(plans[2].waypoints) == 20  # first in the order: nothing to keep clear of
+        # the last in the order scored only candidates clear of the two before it
+        assert far_enough(plans[1].waypoints, goals[[2, 0]], 60.0).all()
+
+
+def test_far_enough_measures_3d_distance_to_every_taken_waypoint():
+    waypoints = np.array([[0.0, 0, 0, 0, 0], [30, 0, 0, 0, 0], [0, 0, 40, 0, 0]])
+    taken = np.array([[0.0, 0, 10, 0, 0]])
+    assert far_enough(waypoints, taken, 30.0).tolist() == [False, True, True]
+    assert far_enough(waypoints, np.zeros((0, 5)), 1e9).all()
+
+
+# -- episodes -------------------------------------------------------------------------------
+def _metrics(path):
+    table = pd.read_csv(path / "metrics.csv")
+    return table.drop(columns=[c for c in table.columns if c.startswith("time_")])
+
+
+@pytest.mark.slow
+def test_one_scout_is_todays_run_whatever_the_joint_settings(tmp_path, small_city, tiny_config):
+    base = tiny_config.override(planning_steps=2, record_images=False)
+    assert base.scouts == 1 and EpisodeConfig(scouts=1) == EpisodeConfig()
+    run_episode(base, tmp_path / "default", city=small_city)
+    run_episode(base.override(scouts=1, joint="independent", scout_separation_m=500.0),
+                tmp_path / "one", city=small_city)
+    default, one = _metrics(tmp_path / "default"), _metrics(tmp_path / "one")
+    pd.testing.assert_frame_equal(default, one)
+    assert "x_m_1" not in default.columns
+
+
+@pytest.mark.slow
+def test_three_scouts_share_one_filter_bank_and_record_every_pose(tmp_path, small_city,
+                                                                  tiny_config):
+    base = tiny_config.override(planning_steps=2, record_images=False)
+    run_episode(base, tmp_path / "one", city=small_city)
+    summary = run_episode(base.override(scouts=3), tmp_path / "three", city=small_city)
+    assert summary["status"] == "complete"
+    one, three = _metrics(tmp_path / "one"), _metrics(tmp_path / "three")
+    # scout 0 flies the same survey; the others' views only add seen cells
+    survey = three["phase"] == "survey"
+    pd.testing.assert_frame_equal(one.loc[survey, ["x_m", "y_m", "z_m", "yaw_deg"]],
+                                  three.loc[survey, ["x_m", "y_m", "z_m", "yaw_deg"]])
+    assert (three.loc[survey, "seen_fraction"] >= one.loc[survey, "seen_fraction"]).all()
+    assert three.loc[survey, "seen_fraction"].iloc[-1] > one.loc[survey, "seen_fraction"].iloc[-1]
+    positions = np.stack([three[[f"x_m{s}", f"y_m{s}", f"z_m{s}"]].to_numpy()
+                          for s in ("", "_1", "_2")], axis=1)  # (steps, 3, 3)
+    assert not small_city.inside_building(positions.reshape(-1, 3)).any()
+    messages, complete = read_log(tmp_path / "three" / "episode.mcap")
+    counts = Counter(topic for topic, *_ in messages)
+    assert complete
+    for k in (1, 2):
+        assert counts[extra_scout(k, "pose")] == base.total_steps
+        assert counts[extra_scout(k, "goal")] == base.planning_steps
+    goals = {}
+    for topic, step, message in messages:
+        if topic in (GOAL, extra_scout(1, "goal"), extra_scout(2, "goal")):
+            goals.setdefault(step, []).append(np.frombuffer(message.data, np.float32)[:3])
+    for step_goals in goals.values():
+        g = np.array(step_goals)
+        gaps = np.linalg.norm(g[:, None] - g[None], axis=-1)[np.triu_indices(3, 1)]
+        assert gaps.min() >= base.scout_separation_m - 1e-3
