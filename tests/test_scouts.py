@@ -279,3 +279,50 @@ def test_three_scouts_share_one_filter_bank_and_record_every_pose(tmp_path, smal
         g = np.array(step_goals)
         gaps = np.linalg.norm(g[:, None] - g[None], axis=-1)[np.triu_indices(3, 1)]
         assert gaps.min() >= base.scout_separation_m - 1e-3
+
+
+# -- sweeps -------------------------------------------------------------------------------
+@pytest.mark.slow
+def test_a_sweep_varies_the_number_of_scouts(monkeypatch, tmp_path):
+    from conftest import SHORT_EPISODE, TINY_EPISODE
+    from typer.testing import CliRunner
+
+    from activescout.cli.main import app
+    from activescout.maps import save_city
+    from activescout.maps.store import MAPS_ENV
+    from activescout.maps.synthetic import box_city
+
+    save_city(box_city([(-60, -60, -20, 60, 40), (40, -100, 100, -40, 30)], name="tiny"),
+              tmp_path / "maps" / "tiny")
+    monkeypatch.setenv(MAPS_ENV, str(tmp_path / "maps"))
+    settings = {**{k: v for k, v in TINY_EPISODE.items() if k not in ("map", "policy")},
+                **SHORT_EPISODE, "record_images": "false"}
+    path = tmp_path / "sweep.toml"
+    path.write_text('maps = ["tiny"]\npolicies = ["gt-mi"]\nseeds = [3]\n[settings]\n'
+                    + "".join(f"{k} = {v}\n" for k, v in settings.items())
+                    + "[vary]\nscouts = [1, 2]\n")
+    out = tmp_path / "sweep"
+    result = CliRunner().invoke(app, ["sweep", "--file", str(path), "--set", "joint=greedy",
+                                      "--executor", "inline", "--no-report", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    folders = sorted(p for p in out.iterdir() if (p / "metrics.csv").is_file())
+    assert len(folders) == 2
+    columns = {len(pd.read_csv(f / "metrics.csv").filter(like="x_m").columns) for f in folders}
+    assert columns == {1, 2}  # x_m, and x_m + x_m_1
+
+
+def test_legs_that_pass_closer_than_the_separation_are_warned_about():
+    from activescout.episode.loop import Episode
+
+    warnings = []
+    episode = SimpleNamespace(
+        config=EpisodeConfig(policy="gt-mi", scouts=2), state=SimpleNamespace(step=7),
+        recorder=SimpleNamespace(warn=lambda s, m: warnings.append((s, m))))
+    apart = np.zeros((4, 2, 5))
+    apart[:, 1, 0] = 100.0
+    Episode._warn_close_legs(episode, apart)
+    assert warnings == []
+    crossing = apart.copy()
+    crossing[:, 1, 0] = [100.0, 50.0, 10.0, -50.0]  # 10 m from scout 0 at the third step
+    Episode._warn_close_legs(episode, crossing)
+    assert len(warnings) == 1 and warnings[0][0] == 7 and "10.0 m apart" in warnings[0][1]
