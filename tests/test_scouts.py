@@ -25,7 +25,7 @@ from activescout.planning.planner import (
     joint_variance_gain,
 )
 from activescout.recording.mcap_log import read_log
-from activescout.recording.topics import GOAL, extra_scout
+from activescout.recording.topics import CAMERA_RGB, GOAL, extra_scout
 
 PD, PF = 0.95, 1e-3
 
@@ -36,7 +36,7 @@ PD, PF = 0.95, 1e-3
     (dict(scouts=-2), "--scouts must be positive, got -2"),
     (dict(joint="together"), "unknown --joint 'together'"),
     (dict(scout_separation_m=-1.0), "--scout-separation-m must be >= 0"),
-    (dict(scouts=2, policy="nerf-mi"), "the NeRF scouts fly alone"),
+    (dict(scouts=2, pretrain_steps=2), "--pretrain-steps flies one scout"),
 ])
 def test_bad_scout_settings_are_refused(changes, message):
     with pytest.raises(UserError, match=message):
@@ -326,3 +326,32 @@ def test_legs_that_pass_closer_than_the_separation_are_warned_about():
     crossing[:, 1, 0] = [100.0, 50.0, 10.0, -50.0]  # 10 m from scout 0 at the third step
     Episode._warn_close_legs(episode, crossing)
     assert len(warnings) == 1 and warnings[0][0] == 7 and "10.0 m apart" in warnings[0][1]
+
+
+@pytest.mark.slow
+def test_one_nerf_ensemble_learns_from_every_scouts_images(tmp_path, small_city, tiny_config):
+    import torch
+
+    torch.set_num_threads(1)
+    config = tiny_config.override(policy="nerf-mi", nerf_profile="tiny", nerf_steps=10,
+                                  scoring_px=6, nerf_render_px=16, planning_steps=1, scouts=2,
+                                  record_images=False)
+    summary = run_episode(config, tmp_path / "run", city=small_city)
+    assert summary["status"] == "complete"
+    metrics = pd.read_csv(tmp_path / "run" / "metrics.csv")
+    images = metrics["belief_images"].dropna().tolist()
+    assert images == [2 * config.survey_images]  # both scouts' survey views, at the plan
+
+
+@pytest.mark.slow
+def test_every_scouts_camera_is_recorded_under_its_own_topics(tmp_path, small_city,
+                                                              tiny_config):
+    config = tiny_config.override(planning_steps=1, scouts=2)
+    run_episode(config, tmp_path / "run", city=small_city)
+    messages, _ = read_log(tmp_path / "run" / "episode.mcap")
+    counts = Counter(topic for topic, *_ in messages)
+    for name in ("camera/rgb", "camera/depth", "pose"):
+        assert counts[extra_scout(1, name)] == config.total_steps, name
+    assert counts[CAMERA_RGB] == config.total_steps
+    first = [m for t, _, m in messages if t in (CAMERA_RGB, extra_scout(1, "camera/rgb"))][:2]
+    assert first[0].data != first[1].data  # two cameras, two views

@@ -203,9 +203,8 @@ class EpisodeConfig:
         )
         _require(self.scout_separation_m >= 0,
                  f"--scout-separation-m must be >= 0, got {self.scout_separation_m}")
-        _require(self.scouts == 1 or not self.uses_nerf,
-                 f"--scouts {self.scouts} needs a known-map policy (gt-mi, gt-map, gt-var, "
-                 "gt-random); the NeRF scouts fly alone")
+        _require(self.scouts == 1 or not self.pretrain_steps,
+                 "--pretrain-steps flies one scout; use it with --scouts 1")
         _require(self.leg_views >= 0, f"--leg-views must be >= 0, got {self.leg_views}")
         _require(self.visibility_px >= 0, f"--visibility-px must be >= 0, got {self.visibility_px}")
         _require(self.nerf_steps >= 0, f"--nerf-steps must be >= 0, got {self.nerf_steps}")

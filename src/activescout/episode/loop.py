@@ -13,9 +13,8 @@ leg each planning step (planned jointly: ScoutPlanner.plan_joint, the greedy ord
 rotating by one scout each planning step) and its own view each control step; the one
 filter bank takes the detections of all scouts and the no-detection evidence of the
 union of their views (a cell counts as seen if any scout sees it) in one update per
-control step, and the targets' seen buffer is that union too. Only scout 0's camera is
-rendered and recorded: with a known-map belief nothing else needs the images (detections
-and seen cells come from line of sight), and NeRF policies fly one scout.
+control step, and the targets' seen buffer is that union too. A NeRF belief learns from
+every scout's images, and the log records them (scout k >= 1 under ``/scout_k/camera``).
 
 The episode owns the one random generator; the same seed and config give the same run.
 """
@@ -148,7 +147,8 @@ class Episode:
         true_m = self.city.grid.points_at(self.city.scene.target_altitude_m)[state.target_cells]
         self.world.set_targets(true_m)
         with timer("render"):
-            rgb, depth_m = self.world.render(pose) if self._needs_images else (None, None)
+            images = self._render(poses)
+            rgb, depth_m = images[0]
             detections = self._detect(poses)
             # a cell is seen if any scout sees it; one batched call for all scouts
             visible = self.world.visible_cells(
@@ -167,9 +167,11 @@ class Episode:
             by_estimator = {
                 name: self.tracker.estimates(np.arange(cfg.targets), name) for name in ESTIMATORS
             }
-        if rgb is not None:
-            with timer("belief"):
-                self.belief.observe(rgb, depth_m, pose)
+        if any(image is not None for image, _ in images):
+            with timer("belief"):  # a NeRF ensemble learns from every scout's images
+                for (image, depth), scout_pose in zip(images, poses, strict=True):
+                    if image is not None:
+                        self.belief.observe(image, depth, scout_pose)
         errors_by_estimator = {
             name: tracking_errors_m(true_m[:, :2], est) for name, est in by_estimator.items()
         }
@@ -193,10 +195,17 @@ class Episode:
             estimates_by_estimator=by_estimator,
             errors_by_estimator=errors_by_estimator,
             scout_poses=poses,
+            scout_images=images[1:],
         ))
         state.step += 1
         if self.progress:
             self.progress(state.step, cfg.total_steps, float(errors_m.mean()))
+
+    def _render(self, poses: np.ndarray) -> list[tuple]:
+        """(rgb, depth_m) of every scout; (None, None) when neither the belief nor the log
+        takes images."""
+        return [self.world.render(pose) if self._needs_images else (None, None)
+                for pose in poses]
 
     def _detect(self, poses: np.ndarray) -> list:
         """Detections of every scout (a draw per scout and target, scouts in order), one

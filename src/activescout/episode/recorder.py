@@ -77,6 +77,9 @@ class EpisodeRecorder:
         self.log.points(topics.VISIBLE_CELLS, step, seen)
         for k, pose in enumerate(self._extra_poses(r), start=1):
             self.log.pose(topics.extra_scout(k, "pose"), step, pose)
+            rgb, depth_m = r.scout_images[k - 1] if r.scout_images else (None, None)
+            if self.record_images and rgb is not None:
+                self.log.camera(step, pose, rgb, depth_m, prefix=topics.extra_scout(k, "camera"))
         self.log.end_step()
         timings = {**r.timings, "recording": time.perf_counter() - t0}
         row = self._row(r, timings)

@@ -38,6 +38,8 @@ class ControlStep:
     errors_by_estimator: dict[str, np.ndarray] = field(default_factory=dict)
     #: (K, 5) the pose of every scout, row 0 = ``pose``; None: one scout, at ``pose``
     scout_poses: np.ndarray | None = None
+    #: (rgb, depth_m) of scouts 1.. (each (None, None) when the step rendered no image)
+    scout_images: list = field(default_factory=list)
 
 
 class Recorder(Protocol):

@@ -38,9 +38,10 @@ def extra_scout(k: int, name: str) -> str:
     return f"/scout_{k}/{name}"
 
 
-#: Of every extra scout: its pose (PoseInFrame) every control step, its goal and
-#: trajectory (point clouds) every planning step. Their camera is not rendered (episode.loop).
-EXTRA_SCOUT_STEP = ("pose",)
+#: Of every extra scout: its pose (PoseInFrame) and camera images (when the run records
+#: images; no calibration or frame of its own: ``/tf`` is scout 0's) every control step,
+#: its goal and trajectory (point clouds) every planning step.
+EXTRA_SCOUT_STEP = ("pose", "camera/rgb", "camera/depth")
 EXTRA_SCOUT_PLAN = ("goal", "trajectory")
 
 #: Written every control step, in this order.
