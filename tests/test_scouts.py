@@ -101,9 +101,9 @@ def _q(visibility):
 def test_joint_gains_with_no_chosen_view_are_the_single_view_objectives():
     weights, visibility, xy = _problem()
     none = np.zeros((0, weights.shape[1]))
-    np.testing.assert_allclose(joint_information_gain(weights, _q(visibility), none),
+    np.testing.assert_allclose(joint_information_gain(weights, visibility, none, PD, PF),
                                detection_information(weights, visibility, PD, PF), atol=1e-12)
-    np.testing.assert_allclose(joint_variance_gain(weights, _q(visibility), none, xy),
+    np.testing.assert_allclose(joint_variance_gain(weights, visibility, none, PD, PF, xy),
                                expected_variance_reduction(weights, visibility, PD, PF, xy),
                                rtol=1e-9, atol=1e-6)
 
@@ -130,9 +130,10 @@ def test_joint_gains_are_the_chain_rule_of_the_brute_force_joint_objective():
     q = _q(visibility)
     info_2, var_2 = _brute_force(weights, q[:2], xy)
     info_3, var_3 = _brute_force(weights, q, xy)
-    np.testing.assert_allclose(joint_information_gain(weights, q[2:], q[:2])[0],
+    v = visibility
+    np.testing.assert_allclose(joint_information_gain(weights, v[2:], v[:2], PD, PF)[0],
                                info_3 - info_2, rtol=1e-9)
-    np.testing.assert_allclose(joint_variance_gain(weights, q[2:], q[:2], xy)[0],
+    np.testing.assert_allclose(joint_variance_gain(weights, v[2:], v[:2], PD, PF, xy)[0],
                                var_3 - var_2, rtol=1e-7)
 
 
@@ -140,8 +141,8 @@ def test_information_of_views_is_submodular_and_a_second_look_elsewhere_pays_mor
     weights = np.full((1, 8), 1 / 8)
     first, same, other = (np.repeat(np.eye(4)[i], 2)[None] for i in (0, 0, 1))
     alone = detection_information(weights, other, PD, PF)[0, 0]
-    after_same = joint_information_gain(weights, _q(same), _q(first))[0, 0]
-    after_other = joint_information_gain(weights, _q(other), _q(first))[0, 0]
+    after_same = joint_information_gain(weights, same, first, PD, PF)[0, 0]
+    after_other = joint_information_gain(weights, other, first, PD, PF)[0, 0]
     assert 0 < after_same < after_other < alone  # monotone, diminishing returns
 
 
@@ -150,7 +151,7 @@ def test_the_union_outcome_is_no_stand_in_for_the_scouts_own_outcomes():
     where the target is, each scout's own outcome tells which half."""
     weights = np.full((1, 4), 0.25)
     left, right = np.array([[1.0, 1, 0, 0]]), np.array([[0.0, 0, 1, 1]])
-    assert joint_information_gain(weights, _q(right), _q(left))[0, 0] > 0.05
+    assert joint_information_gain(weights, right, left, PD, PF)[0, 0] > 0.05
     union = detection_information(weights, np.ones((1, 4)), PD, PF)[0, 0]
     assert union - detection_information(weights, left, PD, PF)[0, 0] < 0
 

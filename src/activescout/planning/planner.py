@@ -16,7 +16,12 @@ import numpy as np
 from activescout.belief.base import SCENE_TERMS, SceneBelief
 from activescout.planning.candidates import sample_candidates
 from activescout.planning.choose import choose
-from activescout.planning.objectives import Objective, binary_entropy, reference_choice
+from activescout.planning.objectives import (
+    Objective,
+    binary_entropy,
+    detection_information,
+    reference_choice,
+)
 
 
 @dataclass
@@ -246,13 +251,11 @@ def joint_gain(planner: ScoutPlanner, weights: np.ndarray, visibility: np.ndarra
     than each scout's own outcome, and two views that together cover the whole filter
     leave that one outcome uninformative, so the union's gain of a complementary view can
     be negative (tests/test_scouts.py)."""
-    pd, pf = planner.detect_prob, planner.false_alarm_prob
+    probs = (planner.detect_prob, planner.false_alarm_prob)
     if planner.objective.name == "mi":
-        return joint_information_gain(weights, pf + (pd - pf) * visibility,
-                                      pf + (pd - pf) * chosen)
+        return joint_information_gain(weights, visibility, chosen, *probs)
     if planner.objective.name == "var":
-        return joint_variance_gain(weights, pf + (pd - pf) * visibility,
-                                   pf + (pd - pf) * chosen, planner.cells_xy_m)
+        return joint_variance_gain(weights, visibility, chosen, *probs, planner.cells_xy_m)
     union = 1.0 - (1.0 - visibility) * np.prod(1.0 - chosen, axis=0)[None]
     before = 1.0 - np.prod(1.0 - chosen, axis=0)[None]
     return planner._detection(weights, union, rng) - planner._detection(weights, before, rng)
@@ -268,40 +271,56 @@ def outcome_likelihoods(chosen_q: np.ndarray) -> np.ndarray:
     return likelihoods
 
 
-def _split(weights: np.ndarray, q: np.ndarray, chosen_q: np.ndarray):
+def _split(weights: np.ndarray, visibility: np.ndarray, chosen: np.ndarray,
+           detect_prob: float, false_alarm_prob: float):
     """Per filter f, outcome o of the chosen views and candidate c: the filter's mass
-    times the outcome's likelihood (F, M, N), and P(o, z_c = 1) (F, M, C), P(o) (F, M)."""
-    masses = weights[:, None, :] * outcome_likelihoods(chosen_q)[None]
-    return masses, masses @ q.T, masses.sum(axis=2)
+    times the outcome's likelihood (F, M, N), P(o, z_c = 1) (F, M, C), P(o) (F, M) and the
+    candidates' detection probabilities q (C, N)."""
+    q = false_alarm_prob + (detect_prob - false_alarm_prob) * visibility
+    masses = weights[:, None, :] * outcome_likelihoods(
+        false_alarm_prob + (detect_prob - false_alarm_prob) * chosen)[None]
+    f, m, n = masses.shape
+    # one 2-D product, (C, N) @ (N, F M): numpy's BLAS takes this orientation ~15x faster
+    # than (F M, N) @ q.T, whose right operand is a transposed view
+    p_detect = (q @ masses.reshape(f * m, n).T).T.reshape(f, m, len(q))
+    return masses, p_detect, masses.sum(axis=2), q
 
 
-def joint_information_gain(weights: np.ndarray, q: np.ndarray,
-                           chosen_q: np.ndarray) -> np.ndarray:
-    """(C, F) nats: I(X; Z_chosen, z_c) - I(X; Z_chosen) for each candidate c, with
-    ``q`` (C, N) and ``chosen_q`` (m, N) the probability of a detection per cell. The
-    outcomes are independent given X, so H(Z | X) adds ``sum_c w_c h(q_c)`` per view and
-    the gain is ``H(Z_chosen, z_c) - H(Z_chosen) - sum_n w_n h(q_cn)``; with no chosen
-    view it is :func:`~activescout.planning.objectives.detection_information`."""
-    _, p_detect, p_outcome = _split(weights, q, chosen_q)
+def joint_information_gain(weights: np.ndarray, visibility: np.ndarray, chosen: np.ndarray,
+                           detect_prob: float, false_alarm_prob: float) -> np.ndarray:
+    """(C, F) nats: I(X; Z_chosen, z_c) - I(X; Z_chosen) for each candidate view c
+    (visibility (C, N)) after the views ``chosen`` (m, N). The outcomes are independent
+    given X, so H(Z | X) adds the candidate's own noise entropy ``sum_n w_n h(q_cn)``, and
+    the gain is ``H(Z_chosen, z_c) - H(Z_chosen) - sum_n w_n h(q_cn)``; that last term is
+    ``h(P(z_c = 1)) - I(X; z_c)`` of the single view
+    (:func:`~activescout.planning.objectives.detection_information`, the same blocked
+    products), which with no chosen view leaves exactly its information."""
+    _, p_detect, p_outcome, _ = _split(weights, visibility, chosen, detect_prob,
+                                       false_alarm_prob)
     p_miss = np.maximum(p_outcome[..., None] - p_detect, 0.0)
     joint_h = -(_xlogx(p_detect) + _xlogx(p_miss)).sum(axis=1)  # (F, C)
     chosen_h = -_xlogx(p_outcome).sum(axis=1)  # (F,)
-    noise_h = weights @ binary_entropy(q).T  # (F, C)
+    single = detection_information(weights, visibility, detect_prob, false_alarm_prob).T
+    noise_h = binary_entropy(p_detect.sum(axis=1)) - single  # (F, C)
     return np.maximum(joint_h - chosen_h[:, None] - noise_h, 0.0).T  # >= 0: clip rounding
 
 
-def joint_variance_gain(weights: np.ndarray, q: np.ndarray, chosen_q: np.ndarray,
+def joint_variance_gain(weights: np.ndarray, visibility: np.ndarray, chosen: np.ndarray,
+                        detect_prob: float, false_alarm_prob: float,
                         cells_xy_m: np.ndarray) -> np.ndarray:
     """(C, F) m^2: the expected reduction of each filter's posterior variance by the
-    outcomes of the chosen views and candidate c, minus that by the chosen views alone.
-    By the law of total variance a set of outcomes o reduces it by
-    ``sum_o |S_o - P_o mu|^2 / P_o`` (``P_o``: the outcome's probability, ``S_o``: its
+    outcomes of the chosen views (m, N) and candidate c (visibility (C, N)), minus that by
+    the chosen views alone. By the law of total variance a set of outcomes o reduces it
+    by ``sum_o |S_o - P_o mu|^2 / P_o`` (``P_o``: the outcome's probability, ``S_o``: its
     mass-weighted cell positions); with no chosen view this is
     :func:`~activescout.planning.objectives.expected_variance_reduction`."""
-    masses, p_detect, p_outcome = _split(weights, q, chosen_q)
+    masses, p_detect, p_outcome, q = _split(weights, visibility, chosen, detect_prob,
+                                            false_alarm_prob)
+    f, m, n = masses.shape
     mean_xy = weights @ cells_xy_m  # (F, 2)
     s_outcome = masses @ cells_xy_m  # (F, M, 2)
-    s_detect = np.stack([(masses * cells_xy_m[:, d]) @ q.T for d in range(2)], axis=-1)
+    s_detect = np.stack([(q @ (masses * cells_xy_m[:, d]).reshape(f * m, n).T).T.reshape(
+        f, m, len(q)) for d in range(2)], axis=-1)
     before = _spread_of_means(s_outcome, p_outcome, mean_xy[:, None]).sum(axis=1)  # (F,)
     after = (_spread_of_means(s_detect, p_detect, mean_xy[:, None, None])
              + _spread_of_means(s_outcome[:, :, None] - s_detect,
