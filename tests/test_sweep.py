@@ -229,8 +229,12 @@ def test_interrupted_sweep_resumes_with_only_the_missing_runs(maps_dir, one_by_o
     cmd = [sys.executable, "-m", "activescout.cli.main", "sweep", "--maps", "tiny", "--policies",
            "gt-mi,gt-map", "--seeds", ",".join(map(str, cut.seeds)), *TINY_SETS,
            "--workers", "1", "--no-report", "--out", str(out)]
+    # The sweep takes Ctrl-C as Python's KeyboardInterrupt, which Python does not arm in a
+    # process that starts with SIGINT ignored, as everything started in the background by
+    # a non-interactive shell does (a CI script under nohup ... &): arm it as a terminal would.
     process = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                               cwd=Path(__file__).parents[1])
+                               cwd=Path(__file__).parents[1],
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     first = _wait_for_first_complete(out, process, cut)
     process.send_signal(signal.SIGINT)  # what Ctrl-C sends
     output = process.communicate(timeout=60)[0].decode()
