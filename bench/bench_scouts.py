@@ -13,7 +13,6 @@ with the numbers.
 from __future__ import annotations
 
 import argparse
-import platform
 import tempfile
 import time
 from pathlib import Path
@@ -22,6 +21,7 @@ import pandas as pd
 
 from activescout.episode.config import EpisodeConfig
 from activescout.episode.runner import run_episode
+from activescout.nerf.precision import cpu_info
 
 PHASES = ("render", "filter", "visibility", "planning", "trajectory", "recording")
 
@@ -35,7 +35,8 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=72)
     parser.add_argument("--joint", default="greedy")
     args = parser.parse_args()
-    print(f"CPU: {_cpu()}")
+    cpu = cpu_info()
+    print(f"CPU: {cpu['model']} (flags: {', '.join(cpu['flags']) or 'no amx_bf16 / avx512_bf16'})")
     counts = [1] + [int(k) for k in args.scouts.split(",")]
     base_s = None
     with tempfile.TemporaryDirectory() as tmp:
@@ -52,16 +53,6 @@ def main() -> None:
                                if f"time_{p}_s" in metrics)
             print(f"K={k}: {wall_s:6.1f} s  ratio to K=1 {wall_s / base_s:4.2f}  "
                   f"TE mean {summary['te_mean_m']:6.1f} m  |  {phases}")
-
-
-def _cpu() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 if __name__ == "__main__":
