@@ -17,13 +17,11 @@ from activescout.planning.objectives import (
     OBJECTIVES,
     detection_information,
     expected_variance_reduction,
-)
-from activescout.planning.planner import (
-    ScoutPlanner,
-    far_enough,
     joint_information_gain,
     joint_variance_gain,
 )
+from activescout.planning.planner import ScoutPlanner, far_enough, paths_apart
+from activescout.planning.trajectory import Trajectory, nominal_legs, plan_trajectory
 from activescout.recording.mcap_log import read_log
 from activescout.recording.topics import CAMERA_RGB, GOAL, extra_scout
 
@@ -222,6 +220,142 @@ def test_chosen_waypoints_keep_the_separation_and_violating_candidates_are_dropp
         assert len(plans[2].waypoints) == 20  # first in the order: nothing to keep clear of
         # the last in the order scored only candidates clear of the two before it
         assert far_enough(plans[1].waypoints, goals[[2, 0]], 60.0).all()
+
+
+def test_joint_gains_are_the_objectives_and_the_planner_only_orchestrates():
+    """Scout j's detection terms are Objective.gain of its views given the earlier
+    scouts' chosen view, whatever the objective (exact for mi, union for map)."""
+    belief, weights = QuarterBelief(), np.array([[0.3, 0.2, 0.1, 0.1, 0.1, 0.1, 0.05, 0.05]])
+    for name in ("mi", "var", "map"):
+        planner = _planner(name)
+        plans = planner.plan_joint(belief, weights, SCENE, np.random.default_rng(1), 2)
+        first = belief.visible_cells_turn(plans[0].goal[None])
+        own = belief.visible_cells_turn(plans[1].waypoints)
+        expected = OBJECTIVES[name].gain(weights, own, first, PD, PF, None,
+                                         cells_xy_m=planner.cells_xy_m)
+        np.testing.assert_allclose(plans[1].detection_terms, expected, atol=1e-12)
+    union = OBJECTIVES["map"].gain(weights, own, first, PD, PF, None)
+    both = 1.0 - (1.0 - own) * (1.0 - first)
+    np.testing.assert_allclose(union, PD * (both - first) @ weights.T, atol=1e-12)
+
+
+# -- paths that do not cross ------------------------------------------------------------
+def test_nominal_legs_are_where_a_straight_min_snap_leg_puts_the_scout():
+    class Open:
+        def is_free(self, points):
+            return np.ones(np.shape(points)[:-1], dtype=bool)
+
+    start, goal = np.array([0.0, 0, 50, 0, -30]), np.array([120.0, 40, 55, 90, -30])
+    flown = plan_trajectory(start, goal, Open(), n_steps=30, turn_steps=10)
+    assert flown.method == "minsnap"
+    np.testing.assert_allclose(nominal_legs(start[:3], goal[None, :3], 30, 10)[0],
+                               flown.poses[:, :3], atol=1e-6)
+
+
+def test_paths_apart_is_the_time_synchronous_distance():
+    t = np.linspace(0.0, 1.0, 11)[:, None]
+    along_x = np.hstack([-100 + 200 * t, 0 * t, 50 + 0 * t])[None]  # (1, 11, 3)
+    # the same line 100 m behind in time never comes within 20 m at the same time,
+    # though it passes every point of the first
+    behind = np.hstack([-200 + 200 * t, 0 * t, 50 + 0 * t])[None]
+    across_y = np.hstack([0 * t, -100 + 200 * t, 50 + 0 * t])[None]  # meets it at t = 0.5
+    late_y = np.hstack([0 * t, -160 + 200 * t, 50 + 0 * t])[None]  # 60 m short of it then
+    assert paths_apart(np.concatenate([behind, across_y, late_y]), along_x, 20.0).tolist() == [
+        True, False, True]
+    assert paths_apart(across_y, np.zeros((0, 11, 3)), 1e9).all()
+    # a pair that starts closer than the separation may not come closer, may hold
+    near = along_x + np.array([0.0, 5.0, 0.0])
+    assert paths_apart(near, along_x, 20.0).all()
+    assert not paths_apart(near - np.array([0.0, 1.0, 0.0]) * t[None], along_x, 20.0).any()
+
+
+class CrossingBelief(QuarterBelief):
+    """Scout 0 flies +x along y = 0; a scout 100 m south either crosses that leg or stays
+    south. A view from north of y = 50 m sees half the map, one from the south a quarter."""
+
+    def visible_cells_turn(self, poses):
+        poses = np.asarray(poses)
+        seen = np.zeros((len(poses), 8))
+        seen[:, :2] = 1.0
+        seen[poses[:, 1] > 50.0, 2:6] = 1.0
+        return seen
+
+
+STARTS = np.array([[-100.0, 0, 50, 0, 0], [0.0, -100, 50, 0, 0]])
+
+
+def _two_scouts(monkeypatch, second_waypoints, **options):
+    """A two-candidate planner whose scout 0 can only fly to (100, 0) and scout 1 to
+    ``second_waypoints`` (2, 3) (one particle each)."""
+    draws = iter([np.array([[[100.0, 0, 50, 0, 0]]] * 2),
+                  np.column_stack([second_waypoints, np.zeros((2, 2))])[:, None]])
+    monkeypatch.setattr("activescout.planning.planner.sample_candidates",
+                        lambda *_, **__: next(draws))
+    return ScoutPlanner(**{**_planner("map").__dict__, "n_waypoints": 2, **options})
+
+
+def test_a_candidate_whose_leg_crosses_an_earlier_scouts_leg_is_rejected(monkeypatch):
+    belief, weights = CrossingBelief(), np.full((1, 8), 1 / 8)
+    crossing, south = [0.0, 100, 50], [60.0, -100, 50]
+    plans = _two_scouts(monkeypatch, [crossing, south]).plan_joint(
+        belief, weights, SCENE, np.random.default_rng(0), 2, start_poses=STARTS,
+        separation_m=30.0)
+    assert plans[0].goal[:3].tolist() == [100.0, 0, 50]
+    # the crossing waypoint is 100 m from scout 0's: only its leg is in the way
+    assert far_enough(np.array([crossing]), plans[0].goal[None, :3], 30.0).all()
+    assert len(plans[1].waypoints) == 1  # the crossing one is dropped before scoring
+    assert plans[1].goal[:3].tolist() == south
+    legs = np.stack([np.vstack([s[:3], p.positions_m]) for s, p in zip(STARTS, plans,
+                                                                      strict=True)])
+    assert np.linalg.norm(legs[0] - legs[1], axis=-1).min() >= 30.0
+    # without a separation the crossing view, which sees more, is taken
+    free = _two_scouts(monkeypatch, [crossing, south]).plan_joint(
+        belief, weights, SCENE, np.random.default_rng(0), 2, start_poses=STARTS)
+    assert free[1].goal[:3].tolist() == crossing
+
+
+def test_a_scout_with_no_admissible_candidate_holds_its_pose(monkeypatch):
+    belief, weights = CrossingBelief(), np.full((1, 8), 1 / 8)
+    plans = _two_scouts(monkeypatch, [[0.0, 100, 50], [10.0, 90, 50]]).plan_joint(
+        belief, weights, SCENE, np.random.default_rng(0), 2, start_poses=STARTS,
+        separation_m=30.0)  # both cross scout 0's leg
+    assert plans[1].held and plans[1].chosen == -1 and np.isnan(plans[1].chosen_score)
+    np.testing.assert_array_equal(plans[1].goal, STARTS[1])
+    assert plans[1].trajectory.method == "hold"
+    assert (plans[1].trajectory.poses == STARTS[1]).all()
+
+
+def test_the_first_scout_keeps_clear_of_where_a_later_one_may_hold(monkeypatch):
+    belief, weights = CrossingBelief(), np.full((1, 8), 1 / 8)
+    starts = STARTS.copy()
+    starts[1, :3] = [0.0, 10.0, 50.0]  # on scout 0's only leg
+    plans = _two_scouts(monkeypatch, [[0.0, 100, 50], [10.0, 90, 50]]).plan_joint(
+        belief, weights, SCENE, np.random.default_rng(0), 2, start_poses=starts,
+        separation_m=30.0)
+    assert plans[0].held  # its one leg passes 10 m from scout 1's start
+
+
+def test_a_flown_leg_that_detours_into_the_way_is_dropped_and_the_choice_drawn_again(
+        monkeypatch):
+    belief, weights = CrossingBelief(), np.full((1, 8), 1 / 8)
+    east, west = [60.0, -100, 50], [-60.0, -100, 50]
+
+    def flown(_k, start, goal):
+        """The straight leg, but the one to the east swings 100 m north on the way."""
+        xyz = nominal_legs(start[:3], goal[None, :3], 30, 10)[0]
+        if goal[0] == east[0]:
+            xyz = xyz + np.outer(np.sin(np.linspace(0.0, np.pi, 30)), [0.0, 100.0, 0.0])
+        return Trajectory(np.column_stack([xyz, np.zeros((30, 2))]))
+
+    rejected = []
+    for seed in range(6):
+        plans = _two_scouts(monkeypatch, [east, west], choice_rule="proportional").plan_joint(
+            belief, weights, SCENE, np.random.default_rng(seed), 2, start_poses=STARTS,
+            separation_m=30.0, trajectory_for=flown)
+        assert plans[1].goal[:3].tolist() == west and not plans[1].held
+        assert len(plans[1].waypoints) == 2  # both straight legs were admissible
+        rejected.append(plans[1].rejected)
+    assert set(rejected) == {0, 1}  # drawn east (then dropped) or west first
 
 
 def test_far_enough_measures_3d_distance_to_every_taken_waypoint():

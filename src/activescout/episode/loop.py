@@ -95,6 +95,8 @@ class Episode:
             n_particles=config.particles,
             leg_views=config.leg_views,
             cells_xy_m=city.grid.centres_m,
+            control_steps=config.control_steps,
+            turn_steps=config.turn_steps,
         )
         self.recorder = recorder
         # The camera images feed only a learning belief and the log; without either the
@@ -232,29 +234,29 @@ class Episode:
                 start_poses=state.poses,
                 order=[(first + j) % cfg.scouts for j in range(cfg.scouts)],
                 joint=cfg.joint, separation_m=cfg.scout_separation_m,
+                trajectory_for=lambda _k, start, goal: self._trajectory(start, goal),
             )
         with timer("trajectory"):
-            trajectories = [self._trajectory(start, plan.goal)
-                            for start, plan in zip(state.poses, plans, strict=True)]
-            legs = np.stack([self._clear_of_buildings(t.poses, start)
-                             for t, start in zip(trajectories, state.poses, strict=True)], axis=1)
+            legs = np.stack([self._clear_of_buildings(plan.trajectory.poses, start)
+                             for plan, start in zip(plans, state.poses, strict=True)], axis=1)
         with timer("snapshot"):
             snapshot = self.belief.snapshot(state.pose)
         self.recorder.belief_snapshot(state.step, state.pose, snapshot)
         # "planning" keeps the rest: candidates, detection terms, the choice
         plan = plans[0]
-        timer.seconds.update(plan.seconds)
+        for phase, seconds in plan.seconds.items():
+            timer.seconds[phase] = timer.seconds.get(phase, 0.0) + seconds
         timer.seconds["planning"] -= sum(plan.seconds.values())
         self.recorder.planning_step(
             state.step,
             state.planning_step,
             plan,
-            trajectories[0],
+            plan.trajectory,
             belief_metrics,
             timer.seconds,
         )
         for k in range(1, cfg.scouts):
-            self.recorder.scout_plan(state.step, k, plans[k], trajectories[k])
+            self.recorder.scout_plan(state.step, k, plans[k], plans[k].trajectory)
         self._warn_close_legs(legs)
         return legs
 
@@ -275,9 +277,9 @@ class Episode:
         return trajectory
 
     def _warn_close_legs(self, legs: np.ndarray) -> None:
-        """Waypoints keep ``scout_separation_m`` apart; the paths between them are not
-        planned around each other, so a pass closer than that at one control step is
-        recorded as a warning (never with one scout)."""
+        """The planner keeps the scouts' legs ``scout_separation_m`` apart at every
+        control step (planning.planner.paths_apart); the simulator's hold outside a real
+        building can still bring two closer, recorded as a warning (never with one scout)."""
         if legs.shape[1] < 2 or not self.config.scout_separation_m:
             return
         gaps = np.linalg.norm(legs[:, :, None, :3] - legs[:, None, :, :3], axis=-1)

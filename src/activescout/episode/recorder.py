@@ -32,7 +32,8 @@ def _estimator_columns(estimates: dict, errors: dict) -> dict:
 
 class EpisodeRecorder:
     """The run folder's :class:`~activescout.recording.sink.Recorder`: ``episode.mcap``,
-    ``metrics.csv`` (a row per control step) and ``planning.csv`` (a row per candidate)."""
+    ``metrics.csv`` (a row per control step) and ``planning.csv`` (a row per candidate of
+    every scout)."""
 
     def __init__(
         self,
@@ -59,6 +60,7 @@ class EpisodeRecorder:
         }
         self._pending_planning = dict(self._blank_planning)
         self._belief_names = belief_metrics
+        self._planning_step = -1
 
     def control_step(self, record: ControlStep) -> None:
         t0 = time.perf_counter()
@@ -151,10 +153,21 @@ class EpisodeRecorder:
         self.log.points(topics.TRAJECTORY, step, trajectory.poses[:, :3])
         for message in trajectory.warnings:
             self.warn(step, message)
-        for c in range(w):
+        self._planning_step = planning_step
+        self._candidate_rows(step, 0, plan)
+        self._pending_planning = {
+            "chosen_score": plan.chosen_score,
+            **{f"time_{k}_s": timings.get(k, 0.0) for k in PLAN_PHASES},
+            **{f"belief_{k}": belief_metrics.get(k, np.nan) for k in self._belief_names},
+        }
+
+    def _candidate_rows(self, step: int, scout: int, plan) -> None:
+        """planning.csv: a row per candidate of ``scout`` (none chosen when it held)."""
+        for c in range(len(plan.scores)):
             row = {
-                "planning_step": planning_step,
+                "planning_step": self._planning_step,
                 "step": step,
+                "scout": scout,
                 "candidate": c,
                 "chosen": int(c == plan.chosen),
                 "score": plan.scores[c],
@@ -166,11 +179,6 @@ class EpisodeRecorder:
                 {name: float(v) for name, v in zip(POSE_FIELDS, plan.waypoints[c], strict=True)}
             )
             self.planning.write(row)
-        self._pending_planning = {
-            "chosen_score": float(plan.scores[plan.chosen]),
-            **{f"time_{k}_s": timings.get(k, 0.0) for k in PLAN_PHASES},
-            **{f"belief_{k}": belief_metrics.get(k, np.nan) for k in self._belief_names},
-        }
 
     @staticmethod
     def _extra_poses(r: ControlStep) -> np.ndarray:
@@ -178,12 +186,14 @@ class EpisodeRecorder:
         return np.zeros((0, 5)) if r.scout_poses is None else np.asarray(r.scout_poses)[1:]
 
     def scout_plan(self, step: int, scout: int, plan, trajectory) -> None:
-        """Scout ``scout`` >= 1: its goal and trajectory under its own topics (planning.csv
-        and metrics.csv's planning columns hold scout 0's)."""
+        """Scout ``scout`` >= 1: its goal and trajectory under its own topics, its
+        candidates in planning.csv (``scout`` column; metrics.csv's planning columns hold
+        scout 0's). Called after :meth:`planning_step` of the same planning step."""
         self.log.points(topics.extra_scout(scout, "goal"), step, plan.goal[None, :3])
         self.log.points(topics.extra_scout(scout, "trajectory"), step, trajectory.poses[:, :3])
         for message in trajectory.warnings:
             self.warn(step, f"scout {scout}: {message}")
+        self._candidate_rows(step, scout, plan)
 
     def belief_snapshot(self, step: int, pose: np.ndarray, snapshot: dict) -> None:
         """The belief's view of the scene (NeRF render at the scout's pose, occupancy)."""

@@ -183,10 +183,113 @@ def reference_choice(terms: np.ndarray, rng: np.random.Generator) -> int:
     return int(picks[rng.choice(len(picks), p=across / across.sum())])
 
 
+# --- the joint observation of several scouts' views ---------------------------------------
+
+
+def outcome_likelihoods(chosen_q: np.ndarray) -> np.ndarray:
+    """(2^m, N) the probability of every joint detect / no-detect outcome of m views with
+    per-cell detection probabilities ``chosen_q`` (m, N), given the target in each cell
+    (the views' outcomes are independent given the cell)."""
+    likelihoods = np.ones((1, chosen_q.shape[1]))
+    for q in chosen_q:
+        likelihoods = np.concatenate([likelihoods * q, likelihoods * (1.0 - q)])
+    return likelihoods
+
+
+def _split(weights: np.ndarray, visibility: np.ndarray, chosen: np.ndarray,
+           detect_prob: float, false_alarm_prob: float):
+    """Per filter f, outcome o of the chosen views and candidate c: the filter's mass
+    times the outcome's likelihood (F, M, N), P(o, z_c = 1) (F, M, C), P(o) (F, M) and the
+    candidates' detection probabilities q (C, N)."""
+    q = false_alarm_prob + (detect_prob - false_alarm_prob) * visibility
+    masses = weights[:, None, :] * outcome_likelihoods(
+        false_alarm_prob + (detect_prob - false_alarm_prob) * chosen)[None]
+    f, m, n = masses.shape
+    # one 2-D product, (C, N) @ (N, F M): numpy's BLAS takes this orientation ~15x faster
+    # than (F M, N) @ q.T, whose right operand is a transposed view
+    p_detect = (q @ masses.reshape(f * m, n).T).T.reshape(f, m, len(q))
+    return masses, p_detect, masses.sum(axis=2), q
+
+
+def joint_information_gain(weights: np.ndarray, visibility: np.ndarray, chosen: np.ndarray,
+                           detect_prob: float, false_alarm_prob: float) -> np.ndarray:
+    """(C, F) nats: I(X; Z_chosen, z_c) - I(X; Z_chosen) for each candidate view c
+    (visibility (C, N)) after the views ``chosen`` (m, N). The outcomes are independent
+    given X, so H(Z | X) adds the candidate's own noise entropy ``sum_n w_n h(q_cn)``, and
+    the gain is ``H(Z_chosen, z_c) - H(Z_chosen) - sum_n w_n h(q_cn)``; that last term is
+    ``h(P(z_c = 1)) - I(X; z_c)`` of the single view
+    (:func:`detection_information`, the same blocked
+    products), which with no chosen view leaves exactly its information."""
+    _, p_detect, p_outcome, _ = _split(weights, visibility, chosen, detect_prob,
+                                       false_alarm_prob)
+    p_miss = np.maximum(p_outcome[..., None] - p_detect, 0.0)
+    joint_h = -(_xlogx(p_detect) + _xlogx(p_miss)).sum(axis=1)  # (F, C)
+    chosen_h = -_xlogx(p_outcome).sum(axis=1)  # (F,)
+    single = detection_information(weights, visibility, detect_prob, false_alarm_prob).T
+    noise_h = binary_entropy(p_detect.sum(axis=1)) - single  # (F, C)
+    return np.maximum(joint_h - chosen_h[:, None] - noise_h, 0.0).T  # >= 0: clip rounding
+
+
+def joint_variance_gain(weights: np.ndarray, visibility: np.ndarray, chosen: np.ndarray,
+                        detect_prob: float, false_alarm_prob: float,
+                        cells_xy_m: np.ndarray) -> np.ndarray:
+    """(C, F) m^2: the expected reduction of each filter's posterior variance by the
+    outcomes of the chosen views (m, N) and candidate c (visibility (C, N)), minus that by
+    the chosen views alone. By the law of total variance a set of outcomes o reduces it
+    by ``sum_o |S_o - P_o mu|^2 / P_o`` (``P_o``: the outcome's probability, ``S_o``: its
+    mass-weighted cell positions); with no chosen view this is
+    :func:`expected_variance_reduction`."""
+    masses, p_detect, p_outcome, q = _split(weights, visibility, chosen, detect_prob,
+                                            false_alarm_prob)
+    f, m, n = masses.shape
+    mean_xy = weights @ cells_xy_m  # (F, 2)
+    s_outcome = masses @ cells_xy_m  # (F, M, 2)
+    s_detect = np.stack([(q @ (masses * cells_xy_m[:, d]).reshape(f * m, n).T).T.reshape(
+        f, m, len(q)) for d in range(2)], axis=-1)
+    before = _spread_of_means(s_outcome, p_outcome, mean_xy[:, None]).sum(axis=1)  # (F,)
+    after = (_spread_of_means(s_detect, p_detect, mean_xy[:, None, None])
+             + _spread_of_means(s_outcome[:, :, None] - s_detect,
+                                p_outcome[..., None] - p_detect, mean_xy[:, None, None]))
+    return np.maximum(after.sum(axis=1) - before[:, None], 0.0).T
+
+
+def _spread_of_means(s: np.ndarray, p: np.ndarray, mean_xy: np.ndarray) -> np.ndarray:
+    """``|S - P mu|^2 / P`` per outcome (0 where the outcome has no probability)."""
+    squared = ((s - p[..., None] * mean_xy) ** 2).sum(axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(p > 1e-12, squared / p, 0.0)
+
+
+def _xlogx(p: np.ndarray) -> np.ndarray:
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(p > 0.0, p * np.log(np.where(p > 0.0, p, 1.0)), 0.0)
+
+
 @dataclass(frozen=True)
 class Objective:
     """How candidates are scored: per-filter detection terms (C, F), whether the
-    belief's scene information is added, and the choice rule used by default."""
+    belief's scene information is added, and the choice rule used by default.
+
+    Several scouts (sequential greedy, :meth:`ScoutPlanner.plan_joint`): scout j scores
+    its candidates by :meth:`gain`, what a candidate view adds to the views ``chosen`` by
+    the scouts before it. The gain is the marginal value ``f(chosen + c) - f(chosen)`` of
+    the objective ``f`` of the joint observation:
+
+    * ``mi`` and ``var`` (:meth:`joint_gain` overridden) use the exact joint observation,
+      every scout's own detect / no-detect outcome (independent given the target's cell):
+      :func:`joint_information_gain` and :func:`joint_variance_gain` sum over the 2^m
+      outcomes of the m chosen views, cheap for the few scouts of a run (K = 3: 4 rows).
+      The information of such observations is monotone submodular in the set of views, so
+      the greedy choice is within 1 - 1/e of the best joint choice (Nemhauser, Wolsey and
+      Fisher, 1978) at K times one scout's scoring instead of W^K joint candidates; the
+      variance reduction has no such guarantee, the greedy order is a heuristic there.
+      Not the union of the views ("detected by some scout"): that outcome tells less than
+      each scout's own, and its gain can be negative (:func:`joint_information_gain`).
+    * every other objective (the default :meth:`joint_gain`) scores the noisy-or union of
+      the views, ``f(union(chosen + c)) - f(union(chosen))``: for ``map`` the expected
+      detections by some scout, a coverage, itself monotone submodular; for the reference
+      scores an approximation (they model no outcome of their own to join).
+    """
 
     name: str
     choice_rule: str
@@ -201,11 +304,38 @@ class Objective:
         objectives that measure distances."""
         raise NotImplementedError
 
+    def gain(self, weights: np.ndarray, visibility: np.ndarray, chosen: np.ndarray,
+             detect_prob: float, false_alarm_prob: float, rng: np.random.Generator,
+             cells_xy_m: np.ndarray | None = None) -> np.ndarray:
+        """(C, F) what each candidate view (visibility (C, N)) adds to the views ``chosen``
+        (m, N) of earlier scouts: :meth:`detection_terms` itself when there are none."""
+        chosen = np.asarray(chosen, dtype=np.float64).reshape(-1, np.shape(visibility)[-1])
+        if not len(chosen):
+            return self.detection_terms(weights, visibility, detect_prob, false_alarm_prob,
+                                        rng, cells_xy_m=cells_xy_m)
+        return self.joint_gain(weights, visibility, chosen, detect_prob, false_alarm_prob,
+                               rng, cells_xy_m=cells_xy_m)
+
+    def joint_gain(self, weights, visibility, chosen, detect_prob, false_alarm_prob, rng,
+                   cells_xy_m=None) -> np.ndarray:
+        """(C, F) the objective of the noisy-or union of ``chosen`` (m >= 1, N) and each
+        candidate minus that of the union of ``chosen`` alone."""
+        missed = np.prod(1.0 - chosen, axis=0)[None]
+        args = (detect_prob, false_alarm_prob, rng)
+        union = 1.0 - (1.0 - visibility) * missed
+        return (self.detection_terms(weights, union, *args, cells_xy_m=cells_xy_m)
+                - self.detection_terms(weights, 1.0 - missed, *args, cells_xy_m=cells_xy_m))
+
 
 class MutualInformation(Objective):
     def detection_terms(self, weights, visibility, detect_prob, false_alarm_prob, rng,
                         cells_xy_m=None):
         return detection_information(weights, visibility, detect_prob, false_alarm_prob)
+
+    def joint_gain(self, weights, visibility, chosen, detect_prob, false_alarm_prob, rng,
+                   cells_xy_m=None):
+        return joint_information_gain(weights, visibility, chosen, detect_prob,
+                                      false_alarm_prob)
 
 
 class ExpectedDetections(Objective):
@@ -217,10 +347,19 @@ class ExpectedDetections(Objective):
 class VarianceReduction(Objective):
     def detection_terms(self, weights, visibility, detect_prob, false_alarm_prob, rng,
                         cells_xy_m=None):
-        if cells_xy_m is None:
-            raise ValueError("the var objective needs the cell centres (cells_xy_m)")
         return expected_variance_reduction(weights, visibility, detect_prob,
-                                           false_alarm_prob, cells_xy_m)
+                                           false_alarm_prob, _centres(cells_xy_m))
+
+    def joint_gain(self, weights, visibility, chosen, detect_prob, false_alarm_prob, rng,
+                   cells_xy_m=None):
+        return joint_variance_gain(weights, visibility, chosen, detect_prob,
+                                   false_alarm_prob, _centres(cells_xy_m))
+
+
+def _centres(cells_xy_m: np.ndarray | None) -> np.ndarray:
+    if cells_xy_m is None:
+        raise ValueError("the var objective needs the cell centres (cells_xy_m)")
+    return cells_xy_m
 
 
 class NoScore(Objective):

@@ -4,11 +4,17 @@ A scout policy is three swappable parts: the belief it plans with (known map or 
 the objective (:data:`~activescout.planning.objectives.OBJECTIVES`: mutual information,
 the greedy MAP baseline, a random draw, the reference code's scores) and the choice rule
 (multinomial sampling, softmax, argmax). The names on the command line pick all three.
+
+Several scouts (:meth:`ScoutPlanner.plan_joint`): the planner orchestrates, drawing every
+scout's candidates, one batched visibility call, the greedy order and the separation rule
+(:func:`paths_apart`, docs/design.md "Several scouts"); how a view adds to the views
+earlier scouts chose is the objective's (:meth:`~activescout.planning.objectives.Objective.gain`).
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -16,12 +22,8 @@ import numpy as np
 from activescout.belief.base import SCENE_TERMS, SceneBelief
 from activescout.planning.candidates import sample_candidates
 from activescout.planning.choose import choose
-from activescout.planning.objectives import (
-    Objective,
-    binary_entropy,
-    detection_information,
-    reference_choice,
-)
+from activescout.planning.objectives import Objective, reference_choice
+from activescout.planning.trajectory import Trajectory, nominal_legs
 
 
 @dataclass
@@ -33,12 +35,30 @@ class Plan:
     detection_terms: np.ndarray  # (W, F) per filter, averaged over the particles
     scene_terms: dict[str, np.ndarray]  # term -> (W,)
     scores: np.ndarray  # (W,) the objective
-    chosen: int
+    chosen: int  # -1: the scout holds (``held``)
     seconds: dict[str, float] = field(default_factory=dict)  # wall time per part
+    #: the chosen leg (``plan_joint`` with ``trajectory_for``, or a hold)
+    trajectory: Trajectory | None = None
+    #: (T, 3) where the scout is at each control step of the leg: the trajectory's
+    #: positions, else the chosen candidate's nominal leg; None without a start pose
+    positions_m: np.ndarray | None = None
+    #: no admissible candidate: the scout holds its pose at ``hold_pose`` for the leg
+    held: bool = False
+    hold_pose: np.ndarray | None = None
+    #: chosen candidates dropped because their trajectories broke the separation
+    rejected: int = 0
 
     @property
     def goal(self) -> np.ndarray:
-        return self.waypoints[self.chosen]
+        return self.hold_pose if self.held else self.waypoints[self.chosen]
+
+    @property
+    def chosen_score(self) -> float:
+        return float("nan") if self.held else float(self.scores[self.chosen])
+
+
+#: ``trajectory_for(scout, start_pose (5,), goal_pose (5,))``: the leg a scout flies
+TrajectoryFn = Callable[[int, np.ndarray, np.ndarray], Trajectory]
 
 
 @dataclass(frozen=True)
@@ -55,6 +75,9 @@ class ScoutPlanner:
     leg_views: int = 0
     # (N, 2) filter cell centres, for objectives that measure distances (``var``)
     cells_xy_m: np.ndarray | None = None
+    # the legs' timing, for the nominal legs of the separation rule (several scouts)
+    control_steps: int = 30
+    turn_steps: int = 10
 
     def plan(
         self,
@@ -85,54 +108,126 @@ class ScoutPlanner:
         order: list[int] | None = None,
         joint: str = "greedy",
         separation_m: float = 0.0,
+        trajectory_for: TrajectoryFn | None = None,
     ) -> list[Plan]:
         """One plan per scout (in scout order), each as :meth:`plan` scores them.
 
         Every scout draws its own candidates; the visibility of all scouts' candidates is
-        one batched call. The scouts then choose in ``order`` (default 0..K-1). A
-        candidate waypoint closer than ``separation_m`` to a waypoint chosen by an earlier
-        scout is dropped before scoring (:func:`far_enough`; if that drops them all, the
-        one farthest from those waypoints is kept).
+        one batched call. The scouts then choose in ``order`` (default 0..K-1), each
+        among its admissible candidates (:meth:`_admissible`: waypoints and paths that keep
+        ``separation_m`` from the other scouts); ``trajectory_for(scout, start_pose,
+        goal_pose)`` plans the chosen candidate's leg (:attr:`Plan.trajectory`), which is
+        checked by the same rule and, if it comes closer than its straight nominal leg
+        did (a detour around a building), the candidate is dropped and the choice drawn
+        again from the rest. A scout with no admissible candidate holds its pose for the
+        leg (:func:`hold`, safe by the rule).
 
-        ``joint="greedy"`` (sequential greedy): the first scout scores its candidates as a
-        single scout does; scout j scores candidate c by the marginal gain of the joint
-        observation, ``objective(chosen + c) - objective(chosen)``, where ``chosen`` are
-        the (particle-averaged) views the scouts before it chose (:func:`joint_gain`).
-        For ``mi`` and ``var`` the joint observation is every scout's own detect /
-        no-detect outcome (conditionally independent given the target's cell), and the
-        gain is exact; for the other objectives it is the noisy-or union of the views.
-        The information of conditionally independent observations is monotone submodular
-        in the set of views for a fixed filter (a view adds less to views that already
-        cover its cells), and the greedy choice of a monotone submodular set function is
-        within 1 - 1/e of the best joint choice (Nemhauser, Wolsey and Fisher, 1978), at
-        K times the cost of one scout's scoring instead of W^K joint candidates. The
-        scene term (NeRF beliefs) is each scout's own. ``joint="independent"``: every
-        scout scores its candidates alone against the same filters (two scouts may pick
-        the same view), the baseline the greedy rule must beat."""
+        ``joint="greedy"`` (sequential greedy): scout j scores candidate c by
+        :meth:`Objective.gain <activescout.planning.objectives.Objective.gain>`, what its
+        view adds to the (particle-averaged) views the scouts before it chose (the exact
+        joint-observation gain for ``mi`` and ``var``; the objective's docstring says
+        which and why), plus its own scene term. ``joint="independent"``: every scout
+        scores its candidates alone against the same filters (two scouts may pick the
+        same view), the baseline the greedy rule must beat."""
         order = list(range(n_scouts)) if order is None else list(order)
         particles = np.stack([self._sample(belief, scene, rng) for _ in range(n_scouts)])
         t0 = time.perf_counter()
         visibility = self._visibility(belief, particles, start_poses, weights.shape[1])
-        seconds = {"visibility": time.perf_counter() - t0, "scene_scoring": 0.0}
+        seconds = {"visibility": time.perf_counter() - t0, "scene_scoring": 0.0,
+                   "trajectory": 0.0}
+        starts = None if start_poses is None else np.asarray(start_poses, dtype=float)
         plans: dict[int, Plan] = {}
         chosen_views: list[np.ndarray] = []  # (N,) each, greedy only
-        for k in order:
-            taken = np.array([plans[j].goal for j in plans]).reshape(-1, 5)
-            keep = far_enough(particles[k, :, 0], taken, separation_m)
+        for i, k in enumerate(order):
+            reserved = self._reserved(plans, order[:i], order[i + 1:], starts)
+            keep = self._admissible(particles[k, :, 0], plans, starts, k, reserved,
+                                    separation_m)
             if not keep.any():
-                gaps = np.linalg.norm(particles[k, :, None, 0, :3] - taken[None, :, :3], axis=-1)
-                keep[np.argmax(gaps.min(axis=1))] = True
+                plans[k] = self._hold(_unscored(particles[k], len(weights)), starts, k)
+                continue
             own = particles[k][keep]
             own_visibility = None if visibility is None else visibility[k][keep]
             plan = self._score_and_choose(belief, weights, rng, own, own_visibility,
                                           chosen_views if joint == "greedy" else [])
-            plans[k] = plan
             seconds["scene_scoring"] += plan.seconds.pop("scene_scoring")
-            if own_visibility is not None:
+            if trajectory_for is not None:
+                t1 = time.perf_counter()
+                plan = self._fly(plan, k, starts, trajectory_for, reserved, separation_m, rng)
+                seconds["trajectory"] += time.perf_counter() - t1
+            elif starts is not None:
+                plan.positions_m = nominal_legs(starts[k, :3], plan.goal[None, :3],
+                                                self.control_steps, self.turn_steps)[0]
+            plans[k] = plan
+            if own_visibility is not None and not plan.held:
                 chosen_views.append(own_visibility[plan.chosen].mean(axis=0))
         out = [plans[k] for k in range(n_scouts)]
         out[0].seconds = seconds  # the planning step's timings, once
         return out
+
+    def _reserved(self, plans: dict[int, Plan], before: list[int], after: list[int],
+                  starts: np.ndarray | None) -> np.ndarray:
+        """(R, T + 1, 3) the positions, from the leg's start (time 0) to its end, that a
+        scout must keep clear of: the chosen trajectories of the scouts before it, and
+        the current positions of those after it (each of which may have to hold there)."""
+        if starts is None:
+            return np.zeros((0, self.control_steps + 1, 3))
+        paths = [np.vstack([starts[j, :3], plans[j].positions_m]) for j in before
+                 if plans[j].positions_m is not None]
+        paths += [np.repeat(starts[j, None, :3], self.control_steps + 1, axis=0)
+                  for j in after]
+        return np.array(paths).reshape(-1, self.control_steps + 1, 3)
+
+    def _admissible(self, waypoints: np.ndarray, plans: dict[int, Plan],
+                    starts: np.ndarray | None, k: int, reserved: np.ndarray,
+                    separation_m: float) -> np.ndarray:
+        """(W,) the candidates of scout ``k`` whose waypoints and straight nominal legs
+        (:func:`~activescout.planning.trajectory.nominal_legs`) keep the separation."""
+        taken = np.array([p.goal for p in plans.values() if not p.held]).reshape(-1, 5)
+        keep = far_enough(waypoints, taken, separation_m)
+        if starts is None or not len(reserved) or not separation_m:
+            return keep
+        legs = nominal_legs(starts[k, :3], waypoints[:, :3], self.control_steps,
+                            self.turn_steps)
+        start = np.broadcast_to(starts[k, :3], (len(legs), 1, 3))
+        return keep & paths_apart(np.concatenate([start, legs], axis=1), reserved,
+                                  separation_m)
+
+    def _fly(self, plan: Plan, k: int, starts: np.ndarray, trajectory_for: TrajectoryFn,
+             reserved: np.ndarray, separation_m: float, rng: np.random.Generator) -> Plan:
+        """The plan with its chosen candidate's trajectory; a candidate whose trajectory
+        comes closer than the separation to ``reserved`` is dropped and the choice drawn
+        again among the rest (the choice rule's distribution over the candidates whose
+        trajectories keep it); none left: :func:`hold`."""
+        tried = np.zeros(len(plan.scores), dtype=bool)
+        while True:
+            trajectory = trajectory_for(k, starts[k], plan.goal)
+            path = np.vstack([starts[k, :3], trajectory.poses[:, :3]])[None]
+            if not len(reserved) or paths_apart(path, reserved, separation_m)[0]:
+                plan.trajectory, plan.positions_m = trajectory, trajectory.poses[:, :3]
+                return plan
+            tried[plan.chosen] = True
+            plan.rejected = int(tried.sum())
+            if tried.all():
+                return self._hold(plan, starts, k)
+            rest = np.flatnonzero(~tried)
+            plan.chosen = int(rest[self._choose(plan.detection_terms[rest],
+                                                plan.scores[rest], rng)])
+
+    def _hold(self, plan: Plan, starts: np.ndarray | None, k: int) -> Plan:
+        """``plan`` with scout ``k`` holding its start pose for the whole leg (position
+        and camera): safe, since every scout planned before it kept the separation from
+        its start (:meth:`_reserved`) and every one after keeps it from this hold."""
+        if starts is None:
+            raise ValueError(f"scout {k} has no admissible candidate and no start pose to "
+                             "hold")
+        pose = np.asarray(starts[k], dtype=float)
+        plan.held, plan.chosen, plan.hold_pose = True, -1, pose
+        poses = np.repeat(pose[None], self.control_steps, axis=0)
+        plan.trajectory = Trajectory(poses, ["no admissible candidate keeps the separation "
+                                             "from the other scouts; holding the pose"],
+                                     pose[None, :3].copy(), "hold")
+        plan.positions_m = poses[:, :3]
+        return plan
 
     def _sample(self, belief: SceneBelief, scene, rng: np.random.Generator) -> np.ndarray:
         return sample_candidates(
@@ -174,29 +269,22 @@ class ScoutPlanner:
             detection = np.zeros((n_waypoints * self.n_particles, len(weights)))
         else:
             flat_visibility = visibility.reshape(n_waypoints * self.n_particles, -1)
-            if not chosen_views:
-                detection = self._detection(weights, flat_visibility, rng)
-            else:
-                detection = joint_gain(self, weights, flat_visibility, np.array(chosen_views),
-                                       rng)
+            detection = self.objective.gain(
+                weights, flat_visibility, np.reshape(chosen_views, (-1, flat_visibility.shape[1])),
+                self.detect_prob, self.false_alarm_prob, rng, cells_xy_m=self.cells_xy_m)
         detection = detection.reshape(n_waypoints, self.n_particles, -1).mean(axis=1)
         t2 = time.perf_counter()
         scene_terms = self._scene_terms(belief, particles.reshape(-1, 5))
         t3 = time.perf_counter()
         scores = self._scores(detection, scene_terms)
-        if self.choice_rule == "reference-softmax":
-            chosen = reference_choice(detection, rng)
-        else:
-            chosen = choose(scores, rng, rule=self.choice_rule, temperature=self.temperature)
-        return Plan(particles, particles[:, 0], detection, scene_terms, scores, int(chosen),
-                    {"scene_scoring": t3 - t2})
+        return Plan(particles, particles[:, 0], detection, scene_terms, scores,
+                    self._choose(detection, scores, rng), {"scene_scoring": t3 - t2})
 
-    def _detection(self, weights: np.ndarray, visibility: np.ndarray,
-                   rng: np.random.Generator) -> np.ndarray:
-        return self.objective.detection_terms(
-            weights, visibility, self.detect_prob, self.false_alarm_prob, rng,
-            cells_xy_m=self.cells_xy_m,
-        )
+    def _choose(self, detection: np.ndarray, scores: np.ndarray,
+                rng: np.random.Generator) -> int:
+        if self.choice_rule == "reference-softmax":
+            return int(reference_choice(detection, rng))
+        return int(choose(scores, rng, rule=self.choice_rule, temperature=self.temperature))
 
     def _scene_terms(self, belief: SceneBelief, flat_poses: np.ndarray) -> dict[str, np.ndarray]:
         if not self.objective.scene_terms:  # the greedy baseline looks at targets only
@@ -240,101 +328,22 @@ def far_enough(waypoints: np.ndarray, taken: np.ndarray, separation_m: float) ->
     return (gaps >= separation_m).all(axis=1)
 
 
-def joint_gain(planner: ScoutPlanner, weights: np.ndarray, visibility: np.ndarray,
-               chosen: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """(C, F) what each candidate view (visibility (C, N)) adds to the views ``chosen``
-    (m, N) by the planner's objective: exact for ``mi`` and ``var``, whose joint
-    observation is one detect / no-detect outcome per view; for the other objectives the
-    objective of the noisy-or union of the views minus that of the chosen ones.
-
-    The union is no stand-in for ``mi`` or ``var``: "detected by some scout" tells less
-    than each scout's own outcome, and two views that together cover the whole filter
-    leave that one outcome uninformative, so the union's gain of a complementary view can
-    be negative (tests/test_scouts.py)."""
-    probs = (planner.detect_prob, planner.false_alarm_prob)
-    if planner.objective.name == "mi":
-        return joint_information_gain(weights, visibility, chosen, *probs)
-    if planner.objective.name == "var":
-        return joint_variance_gain(weights, visibility, chosen, *probs, planner.cells_xy_m)
-    union = 1.0 - (1.0 - visibility) * np.prod(1.0 - chosen, axis=0)[None]
-    before = 1.0 - np.prod(1.0 - chosen, axis=0)[None]
-    return planner._detection(weights, union, rng) - planner._detection(weights, before, rng)
+def paths_apart(paths_m: np.ndarray, reserved_m: np.ndarray, separation_m: float) -> np.ndarray:
+    """(C,) True for each path (C, T, 3) whose position at every time t keeps at least
+    ``separation_m`` from every reserved path (R, T, 3) at the same t (time 0: the start).
+    A pair that starts closer than that (the rule never brings two scouts there; a
+    detour around a building in the simulator could) must not come closer than it
+    starts. All True with no reserved path. One (C, R, T) array, no loop over times."""
+    paths_m, reserved_m = np.asarray(paths_m, dtype=float), np.asarray(reserved_m, dtype=float)
+    if not len(reserved_m):
+        return np.ones(len(paths_m), dtype=bool)
+    gaps = np.linalg.norm(paths_m[:, None] - reserved_m[None], axis=-1)  # (C, R, T)
+    least = np.minimum(separation_m, gaps[..., :1]) - 1e-6
+    return (gaps >= least).all(axis=(1, 2))
 
 
-def outcome_likelihoods(chosen_q: np.ndarray) -> np.ndarray:
-    """(2^m, N) the probability of every joint detect / no-detect outcome of m views with
-    per-cell detection probabilities ``chosen_q`` (m, N), given the target in each cell
-    (the views' outcomes are independent given the cell)."""
-    likelihoods = np.ones((1, chosen_q.shape[1]))
-    for q in chosen_q:
-        likelihoods = np.concatenate([likelihoods * q, likelihoods * (1.0 - q)])
-    return likelihoods
-
-
-def _split(weights: np.ndarray, visibility: np.ndarray, chosen: np.ndarray,
-           detect_prob: float, false_alarm_prob: float):
-    """Per filter f, outcome o of the chosen views and candidate c: the filter's mass
-    times the outcome's likelihood (F, M, N), P(o, z_c = 1) (F, M, C), P(o) (F, M) and the
-    candidates' detection probabilities q (C, N)."""
-    q = false_alarm_prob + (detect_prob - false_alarm_prob) * visibility
-    masses = weights[:, None, :] * outcome_likelihoods(
-        false_alarm_prob + (detect_prob - false_alarm_prob) * chosen)[None]
-    f, m, n = masses.shape
-    # one 2-D product, (C, N) @ (N, F M): numpy's BLAS takes this orientation ~15x faster
-    # than (F M, N) @ q.T, whose right operand is a transposed view
-    p_detect = (q @ masses.reshape(f * m, n).T).T.reshape(f, m, len(q))
-    return masses, p_detect, masses.sum(axis=2), q
-
-
-def joint_information_gain(weights: np.ndarray, visibility: np.ndarray, chosen: np.ndarray,
-                           detect_prob: float, false_alarm_prob: float) -> np.ndarray:
-    """(C, F) nats: I(X; Z_chosen, z_c) - I(X; Z_chosen) for each candidate view c
-    (visibility (C, N)) after the views ``chosen`` (m, N). The outcomes are independent
-    given X, so H(Z | X) adds the candidate's own noise entropy ``sum_n w_n h(q_cn)``, and
-    the gain is ``H(Z_chosen, z_c) - H(Z_chosen) - sum_n w_n h(q_cn)``; that last term is
-    ``h(P(z_c = 1)) - I(X; z_c)`` of the single view
-    (:func:`~activescout.planning.objectives.detection_information`, the same blocked
-    products), which with no chosen view leaves exactly its information."""
-    _, p_detect, p_outcome, _ = _split(weights, visibility, chosen, detect_prob,
-                                       false_alarm_prob)
-    p_miss = np.maximum(p_outcome[..., None] - p_detect, 0.0)
-    joint_h = -(_xlogx(p_detect) + _xlogx(p_miss)).sum(axis=1)  # (F, C)
-    chosen_h = -_xlogx(p_outcome).sum(axis=1)  # (F,)
-    single = detection_information(weights, visibility, detect_prob, false_alarm_prob).T
-    noise_h = binary_entropy(p_detect.sum(axis=1)) - single  # (F, C)
-    return np.maximum(joint_h - chosen_h[:, None] - noise_h, 0.0).T  # >= 0: clip rounding
-
-
-def joint_variance_gain(weights: np.ndarray, visibility: np.ndarray, chosen: np.ndarray,
-                        detect_prob: float, false_alarm_prob: float,
-                        cells_xy_m: np.ndarray) -> np.ndarray:
-    """(C, F) m^2: the expected reduction of each filter's posterior variance by the
-    outcomes of the chosen views (m, N) and candidate c (visibility (C, N)), minus that by
-    the chosen views alone. By the law of total variance a set of outcomes o reduces it
-    by ``sum_o |S_o - P_o mu|^2 / P_o`` (``P_o``: the outcome's probability, ``S_o``: its
-    mass-weighted cell positions); with no chosen view this is
-    :func:`~activescout.planning.objectives.expected_variance_reduction`."""
-    masses, p_detect, p_outcome, q = _split(weights, visibility, chosen, detect_prob,
-                                            false_alarm_prob)
-    f, m, n = masses.shape
-    mean_xy = weights @ cells_xy_m  # (F, 2)
-    s_outcome = masses @ cells_xy_m  # (F, M, 2)
-    s_detect = np.stack([(q @ (masses * cells_xy_m[:, d]).reshape(f * m, n).T).T.reshape(
-        f, m, len(q)) for d in range(2)], axis=-1)
-    before = _spread_of_means(s_outcome, p_outcome, mean_xy[:, None]).sum(axis=1)  # (F,)
-    after = (_spread_of_means(s_detect, p_detect, mean_xy[:, None, None])
-             + _spread_of_means(s_outcome[:, :, None] - s_detect,
-                                p_outcome[..., None] - p_detect, mean_xy[:, None, None]))
-    return np.maximum(after.sum(axis=1) - before[:, None], 0.0).T
-
-
-def _spread_of_means(s: np.ndarray, p: np.ndarray, mean_xy: np.ndarray) -> np.ndarray:
-    """``|S - P mu|^2 / P`` per outcome (0 where the outcome has no probability)."""
-    squared = ((s - p[..., None] * mean_xy) ** 2).sum(axis=-1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(p > 1e-12, squared / p, 0.0)
-
-
-def _xlogx(p: np.ndarray) -> np.ndarray:
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(p > 0.0, p * np.log(np.where(p > 0.0, p, 1.0)), 0.0)
+def _unscored(particles: np.ndarray, n_filters: int) -> Plan:
+    """A plan of candidates (W, P, 5) none of which was admissible: none is scored."""
+    n = len(particles)
+    return Plan(particles, particles[:, 0], np.zeros((n, n_filters)),
+                {term: np.full(n, np.nan) for term in SCENE_TERMS}, np.full(n, np.nan), -1)

@@ -51,7 +51,8 @@ class Trajectory:
     warnings: why a fallback was taken (empty when min-snap worked).
     path_m: (k, 3) the free-space path the trajectory follows (start ... goal).
     method: ``"minsnap"``, ``"linear"`` (fallback) or ``"hover"`` (start = goal, or no
-        free path found).
+        free path found); ``"hold"``: a scout of several that no admissible candidate
+        keeps clear of the others (planning.planner.ScoutPlanner.plan_joint).
     """
 
     poses: np.ndarray
@@ -117,6 +118,21 @@ def plan_trajectory(
     travel = np.column_stack([xyz, _wrap_deg(yaw_deg), pitch_deg])
     turn = _yaw_turn(goal_pose, turn_steps, pitch_wobble_deg, rng)
     return Trajectory(np.vstack([travel, turn]), warnings, path, method)
+
+
+def nominal_legs(start_m: np.ndarray, goals_m: np.ndarray, n_steps: int,
+                 turn_steps: int) -> np.ndarray:
+    """(W, n_steps, 3) where :func:`plan_trajectory` puts the scout at each control step
+    of a straight free leg from ``start_m`` (3,) to each of ``goals_m`` (W, 3): one
+    min-snap piece with zero velocity, acceleration and jerk at both ends, the degree-7
+    smoothstep of time, then the goal during the yaw turn (the planner's stand-in for
+    the legs of candidates it does not plan)."""
+    tau = _travel_fraction(n_steps - turn_steps)
+    fraction = np.r_[tau**4 * (35.0 - 84.0 * tau + 70.0 * tau**2 - 20.0 * tau**3),
+                     np.ones(turn_steps)]
+    start_m = np.asarray(start_m, dtype=np.float64)
+    goals_m = np.asarray(goals_m, dtype=np.float64).reshape(-1, 3)
+    return start_m + fraction[None, :, None] * (goals_m - start_m)[:, None, :]
 
 
 # --- free-space path --------------------------------------------------------------------------

@@ -3,7 +3,7 @@
 Files:
 - ``config.json``: the resolved config (every field, defaults included), seed, versions.
 - ``metrics.csv``: one row per control step, flushed as written.
-- ``planning.csv``: one row per candidate per planning step (scores and their terms).
+- ``planning.csv``: one row per candidate of each scout per planning step (scores, terms).
 - ``episode.mcap``: the log (see :mod:`activescout.recording.mcap_log`).
 - ``summary.json``: TE mean / min / max and the run's status (``complete``,
   ``interrupted`` or ``failed``), written at the end, also after an error or Ctrl-C.
