@@ -22,6 +22,7 @@ from activescout.sweep import (
     run_sweep,
     stop_on_sigterm,
 )
+from activescout.sweep.grid import parse_vary
 
 
 def sweep(
@@ -40,6 +41,10 @@ def sweep(
     preset: str = typer.Option(
         None, help=f"A shipped preset of run settings for every run: "
         f"{', '.join(available_presets())}. --file settings and --set override it."
+    ),
+    vary: list[str] = typer.Option(
+        None, "--vary", help="key=v1,v2,... : one more axis of the grid over any run setting, "
+        "e.g. --vary scouts=1,2,3 (repeatable; replaces that key of the file's vary table)."
     ),
     sweep_file: Path = typer.Option(
         None, "--file", help="TOML file: lists maps, policies, seeds, target_policies; "
@@ -69,6 +74,7 @@ def sweep(
         **spec_args.get("settings", {}),
         **parse_sets(settings),
     }
+    spec_args["vary"] = {**spec_args.get("vary", {}), **parse_vary(vary)}
     spec = SweepSpec(**{"maps": (), "policies": (), "seeds": (), **spec_args})
     runs = spec.runs(known_maps=available_maps())  # every check before anything is written
     console = Console(stderr=True)

@@ -3,7 +3,11 @@
 Layout of the output folder::
 
     table.md  table.csv  table.tex      Table II (with the paper's numbers: --compare-paper)
-    runs.csv                            one row per run (status, steps, TE)
+    runs.csv                            one row per run (status, steps, TE, varied fields)
+    varied.md  varied.csv               runs that differ in other config fields (a sweep's
+                                        --vary): TE mean +- std over seeds against them
+    te_vs_FIELD.png/.pdf                TE mean against the varied numeric field (scouts
+                                        first), one panel per map
     comparison.png/.pdf                 policies over steps, mean and band over seeds
     psnr.png/.pdf                       NeRF PSNR per planning step (Figure 7), NeRF runs only
     runs/NAME/tracking_error.png/.pdf   Figure 5 style
@@ -27,6 +31,9 @@ from activescout.report.table import (
     to_latex,
     to_markdown,
     tracking_table,
+    varied_fields,
+    varied_markdown,
+    varied_table,
     with_paper,
 )
 
@@ -68,7 +75,8 @@ def write_report(
     out = Path(out_dir) if out_dir else default_out_dir(paths)
     out.mkdir(parents=True, exist_ok=True)
     warnings = [w for run in runs for w in run.warnings]
-    per_run = runs_table(runs, estimator)
+    varied = varied_fields(runs)
+    per_run = runs_table(runs, estimator, varied)
     table = tracking_table(per_run)
     if compare_paper:
         table = with_paper(table)
@@ -78,6 +86,10 @@ def write_report(
     table.to_csv(files[1], index=False, float_format="%.6g")
     files[2].write_text(to_latex(table))
     per_run.to_csv(files[3], index=False, float_format="%.6g")
+    if varied:
+        extra, markdown_varied = _varied_files(per_run, varied, out)
+        files += extra
+        markdown += f"\nTE against {', '.join(varied)}:\n\n{markdown_varied}"
     files += plots.save(plots.comparison_figure(runs), out / "comparison")
     psnr = plots.psnr_comparison_figure(runs)
     if psnr is not None:
@@ -88,6 +100,23 @@ def write_report(
             cities.get(run.map)
         files += _all_run_figures(runs, out / "runs", cities.cities, jobs)
     return Report(out, runs, per_run, table, markdown, files, warnings)
+
+
+def _varied_files(per_run: pd.DataFrame, varied: list[str], out: Path) -> tuple[list, str]:
+    """varied.md / varied.csv, and te_vs_FIELD.png/.pdf against the first numeric varied
+    field (``scouts`` when it is one of them); the Markdown table."""
+    table = varied_table(per_run, varied)
+    markdown = varied_markdown(table, varied)
+    files = [out / "varied.md", out / "varied.csv"]
+    files[0].write_text(markdown)
+    table.to_csv(files[1], index=False, float_format="%.6g")
+    numeric = [n for n in varied if pd.api.types.is_numeric_dtype(table[n])
+               and not pd.api.types.is_bool_dtype(table[n])]
+    if len(table) and numeric:
+        x = "scouts" if "scouts" in numeric else numeric[0]
+        others = [n for n in varied if n != x]
+        files += plots.save(plots.varied_figure(table, x, others), out / f"te_vs_{x}")
+    return files, markdown
 
 
 _CITIES: dict[str, object] = {}  # the maps, inherited by forked workers (not pickled)

@@ -201,6 +201,43 @@ def psnr_figure(run: Run):
     return fig
 
 
+def varied_figure(table: pd.DataFrame, x: str, others: list[str]):
+    """TE mean against the varied field ``x`` (e.g. ``scouts``), one panel per map, one
+    line per method, target policy and value of the ``others`` varied fields (e.g.
+    ``joint``); points at the mean over seeds, error bars one std (report.table's
+    ``varied_table``)."""
+    maps = sorted(table["map"].unique())
+    fig, axes = plt.subplots(1, len(maps), figsize=(4.8 * len(maps), 3.6), squeeze=False)
+    lines = ["method", "target_policy", *others]
+    cmap = plt.get_cmap("tab10")
+    labels = sorted({_line_label(r, lines) for _, r in table.iterrows()})
+    for ax, map_name in zip(axes[0], maps, strict=True):
+        for key, rows in table[table["map"] == map_name].groupby(lines, sort=True):
+            rows = rows.sort_values(x)
+            label = _line_label(dict(zip(lines, key, strict=True)), lines)
+            ax.errorbar(rows[x], rows["te_mean_m"], yerr=rows["te_mean_std_m"], marker="o",
+                        capsize=3, lw=1.6, color=cmap(labels.index(label) % 10), label=label)
+        ax.set_title(f"{map_name}: TE mean against {x} (mean ± std over seeds)", fontsize=9)
+        ax.set_xlabel(x)
+        if pd.api.types.is_integer_dtype(table[x]):
+            ax.set_xticks(sorted(table[x].unique()))
+        ax.set_ylabel("TE mean (m)")
+        ax.set_ylim(bottom=0)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def _line_label(row, lines: list[str]) -> str:
+    """``gt-mi, joint=greedy`` (the target policy only when it is not ``active``)."""
+    parts = [str(row["method"])]
+    if row["target_policy"] != "active":
+        parts.append(f"{row['target_policy']} targets")
+    parts += [f"{name}={row[name]}" for name in lines[2:]]
+    return ", ".join(parts)
+
+
 def comparison_figure(runs: list[Run]):
     """Mean tracking error over targets per step, mean and ±1 std band over seeds, one
     panel per (map, target policy), one curve per method."""

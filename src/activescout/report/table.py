@@ -14,11 +14,13 @@ times larger.
 
 from __future__ import annotations
 
+from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from activescout.episode.config import EpisodeConfig
 from activescout.errors import UserError
 from activescout.recording.metrics import all_found_step
 from activescout.report.runs import Run
@@ -38,9 +40,11 @@ def check_estimator(estimator: str) -> str:
     return estimator
 
 
-def runs_table(runs: list[Run], estimator: str = "mean") -> pd.DataFrame:
+def runs_table(runs: list[Run], estimator: str = "mean",
+               varied: list[str] | None = None) -> pd.DataFrame:
     """One row per run: what it was, how far it got, its TE by ``estimator`` (and the TE
-    mean of every estimator)."""
+    mean of every estimator), and its value of each ``varied`` field
+    (:func:`varied_fields`)."""
     check_estimator(estimator)
     rows = []
     for run in runs:
@@ -51,6 +55,7 @@ def runs_table(runs: list[Run], estimator: str = "mean") -> pd.DataFrame:
                 "policy": run.policy,
                 "target_policy": run.target_policy,
                 "seed": run.seed,
+                **{name: config_value(run, name) for name in varied or []},
                 "status": run.status,
                 "steps": run.steps,
                 "planned_steps": (run.summary or {}).get("planned_steps", np.nan),
@@ -84,6 +89,58 @@ def tracking_table(per_run: pd.DataFrame) -> pd.DataFrame:
     out["estimator"] = grouped["estimator"].first() if "estimator" in per_run else "mean"
     out = out.reset_index()
     return out[[*KEYS, "estimator", "seeds", *_measure_columns(), "seed_list"]]
+
+
+#: Fields that are the sweep's own axes (Table II's keys and the seeds), never "varied".
+AXIS_FIELDS = ("map", "policy", "target_policy", "seed")
+_DEFAULTS = {f.name: f.default for f in fields(EpisodeConfig)}
+
+
+def config_value(run: Run, name: str):
+    """The run's value of config field ``name`` (the default where its config.json,
+    recorded before the field existed, has none)."""
+    return run.config.get(name, _DEFAULTS.get(name))
+
+
+def varied_fields(runs: list[Run]) -> list[str]:
+    """The config fields (besides map, policy, target policy and seed) on which the runs
+    differ: a sweep's ``--vary`` / ``[vary]`` axes, or runs of different settings put
+    together. With ``scouts`` also ``joint`` (how several scouts planned), and ``scouts``
+    last, so a table reads map, method, joint, K."""
+    names = [n for n in _DEFAULTS if n not in AXIS_FIELDS
+             and len({repr(config_value(r, n)) for r in runs}) > 1]
+    if "scouts" in names and "joint" not in names:
+        names.append("joint")
+    return sorted(names, key=lambda n: (n == "scouts", n))
+
+
+def varied_table(per_run: pd.DataFrame, varied: list[str]) -> pd.DataFrame:
+    """TE against the varied fields: one row per (map, method, target policy, value of
+    each varied field), TE mean as mean and std over the seeds (population std, as
+    :func:`tracking_table`), the seed count and list. Runs with no TE count as no seed."""
+    keys = [*KEYS, *varied]
+    per_run = per_run[per_run["te_mean_m"].notna()]
+    if per_run.empty:
+        return pd.DataFrame(columns=[*keys, "seeds", "te_mean_m", "te_mean_std_m"])
+    grouped = per_run.groupby(keys, sort=True, dropna=False)
+    out = grouped["te_mean_m"].agg(["mean", lambda v: float(np.std(v.to_numpy()))])
+    out.columns = ["te_mean_m", "te_mean_std_m"]
+    out["seeds"] = grouped["seed"].nunique()
+    out["seed_list"] = grouped["seed"].agg(lambda s: " ".join(str(v) for v in sorted(set(s))))
+    out = out.reset_index()
+    return out[[*keys, "seeds", "te_mean_m", "te_mean_std_m", "seed_list"]]
+
+
+def varied_markdown(table: pd.DataFrame, varied: list[str]) -> str:
+    """The varied table as Markdown: TE mean ``mean ± std`` (m) over the seeds."""
+    headers = ["Map", "Method", "Targets", *varied, "Seeds", "TE mean (m)"]
+    lines = ["| " + " | ".join(headers) + " |", "|" + "|".join(["---"] * len(headers)) + "|"]
+    for _, r in table.iterrows():
+        cells = [str(r["map"]), str(r["method"]), str(r["target_policy"]),
+                 *(str(r[name]) for name in varied), str(int(r["seeds"])),
+                 _cell(r["te_mean_m"], r["te_mean_std_m"], " ± ")]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def paper_table() -> pd.DataFrame:

@@ -164,16 +164,45 @@ def load_sweep_file(path: Path) -> dict:
     settings = _file_table(path, "settings", data.get("settings", {}))
     spec["settings"] = check_fields(settings, where=f"{path} [settings]")
     _refuse_axes(spec["settings"], f"{path} [settings]")
-    vary = {}
-    for key, values in _file_table(path, "vary", data.get("vary", {})).items():
+    raw_vary = _file_table(path, "vary", data.get("vary", {}))
+    for key, values in raw_vary.items():
         if not isinstance(values, list):
             raise UserError(f"{path}: vary.{key} must be a list of values")
-        checked = [check_fields({key: v}, where=f"{path} [vary]") for v in values]
-        name = next(iter(checked[0])) if checked else key
-        vary[name] = tuple(dict.fromkeys(c[name] for c in checked))
-    _refuse_axes(vary, f"{path} [vary]")
-    spec["vary"] = vary
+    spec["vary"] = check_vary(raw_vary, f"{path} [vary]")
     return spec
+
+
+def parse_vary(pairs: list[str] | None) -> dict:
+    """``["scouts=1,2,3", "joint=greedy,independent"]`` -> checked extra axes, as a
+    sweep file's ``[vary]`` table gives them (:func:`check_vary`). Each value is read
+    as a ``--set`` value is (TOML, else a bare word)."""
+    raw = {}
+    for pair in pairs or []:
+        key, sep, text = pair.partition("=")
+        key = key.strip()
+        if not sep or not key or not text.strip():
+            raise UserError(f"--vary {pair!r} is malformed; write --vary key=value1,value2")
+        items = [t.strip() for t in text.split(",")]
+        if not all(items):
+            raise UserError(f"--vary {pair!r} has an empty value; separate values by commas")
+        raw[key] = [_toml_value(t) for t in items]
+    return check_vary(raw, "--vary")
+
+
+def check_vary(raw: dict, where: str) -> dict:
+    """Field name -> values (tuple, order kept, duplicates dropped), every value of the
+    field's type (``check_fields``); the sweep's own axes refused. Values the config
+    itself refuses (``scouts = 0``) are refused when the grid builds its configs
+    (``SweepSpec.runs``), before any run folder."""
+    vary = {}
+    for key, values in raw.items():
+        checked = [check_fields({key: v}, where=where) for v in values]
+        if not checked:
+            raise UserError(f"{where}: {key} has no values; give at least one")
+        name = next(iter(checked[0]))
+        vary[name] = tuple(dict.fromkeys(c[name] for c in checked))
+    _refuse_axes(vary, where)
+    return vary
 
 
 def _check_names(what: str, names: tuple, known: tuple, hint: str = "") -> None:
