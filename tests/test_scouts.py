@@ -55,10 +55,12 @@ def test_cli_refuses_bad_scout_counts_before_the_run_folder(monkeypatch, cli, tm
     assert list(tmp_path.iterdir()) == []
 
 
-def test_cli_refuses_a_count_that_is_no_integer(monkeypatch, cli, tmp_path):
+@pytest.mark.parametrize("value", ["1.5", "abc"])
+def test_cli_refuses_a_count_that_is_no_integer(monkeypatch, cli, tmp_path, value):
     monkeypatch.chdir(tmp_path)
-    code, _ = cli("run", "--policy", "gt-mi", "--run-dir", "run", "--scouts", "1.5")
+    code, err = cli("run", "--policy", "gt-mi", "--run-dir", "run", "--scouts", value)
     assert code == 2 and list(tmp_path.iterdir()) == []
+    assert err == [f"error: --scouts must be a whole number, got '{value}'"]
 
 
 def test_more_scouts_than_separated_starts_is_refused_without_a_run_folder(
