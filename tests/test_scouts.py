@@ -1,6 +1,7 @@
 """Several scouts (``scouts`` = K): their survey starts, joint planning by sequential
 greedy, their separation, one filter bank for all views, and what a run records."""
 
+import json
 from collections import Counter
 from types import SimpleNamespace
 
@@ -402,6 +403,13 @@ def test_three_scouts_share_one_filter_bank_and_record_every_pose(tmp_path, smal
     positions = np.stack([three[[f"x_m{s}", f"y_m{s}", f"z_m{s}"]].to_numpy()
                           for s in ("", "_1", "_2")], axis=1)  # (steps, 3, 3)
     assert not small_city.inside_building(positions.reshape(-1, 3)).any()
+    # the paths keep the separation at every control step (time-synchronous)
+    gaps = np.linalg.norm(positions[:, :, None] - positions[:, None], axis=-1)
+    assert gaps[:, *np.triu_indices(3, 1)].min() >= base.scout_separation_m - 1e-6
+    planning = pd.read_csv(tmp_path / "three" / "planning.csv")
+    assert sorted(planning["scout"].unique()) == [0, 1, 2]
+    assert planning.groupby(["planning_step", "scout"])["chosen"].sum().le(1).all()
+    assert (pd.read_csv(tmp_path / "one" / "planning.csv")["scout"] == 0).all()
     messages, complete = read_log(tmp_path / "three" / "episode.mcap")
     counts = Counter(topic for topic, *_ in messages)
     assert complete
@@ -492,3 +500,34 @@ def test_every_scouts_camera_is_recorded_under_its_own_topics(tmp_path, small_ci
     assert counts[CAMERA_RGB] == config.total_steps
     first = [m for t, _, m in messages if t in (CAMERA_RGB, extra_scout(1, "camera/rgb"))][:2]
     assert first[0].data != first[1].data  # two cameras, two views
+
+
+@pytest.mark.slow
+def test_the_live_view_shows_every_scouts_pose_and_path(tmp_path, small_city, tiny_config,
+                                                        monkeypatch):
+    import rerun as rr
+    from rerun.chunk import RrdReader
+
+    from activescout.camera import Intrinsics
+    from activescout.episode import runner
+    from activescout.recording.sink import TeeRecorder
+    from activescout.recording.topics import SCOUT_POSE, TRAJECTORY
+    from activescout.report.live import RerunLiveSink
+
+    stream = rr.RecordingStream("activescout-test", recording_id="live-scouts")
+    stream.save(tmp_path / "live.rrd")
+    sink = RerunLiveSink(small_city, Intrinsics(64, 64, 90.0), stream=stream)
+    original = runner.EpisodeRecorder
+    monkeypatch.setattr(
+        runner, "EpisodeRecorder", lambda *a, **k: TeeRecorder(original(*a, **k), sink))
+    config = tiny_config.override(planning_steps=1, scouts=3, record_images=False)
+    runner.run_episode(config, tmp_path / "run", city=small_city)
+    stream.flush()
+    stream.disconnect()
+    entities = set(RrdReader(tmp_path / "live.rrd").stream().collect().schema().entity_paths())
+    assert {SCOUT_POSE, TRAJECTORY} <= entities
+    for k in (1, 2):
+        for name in ("pose", "pose/heading", "goal", "trajectory"):
+            assert extra_scout(k, name) in entities, (k, name)
+    assert "live sink" not in " ".join(  # no sink was dropped on the way
+        json.loads((tmp_path / "run" / "summary.json").read_text()).get("warnings", []))

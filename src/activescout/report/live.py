@@ -3,7 +3,10 @@
 It is a :class:`activescout.recording.sink.Recorder`, as the run folder's recorder is,
 and logs under the entity paths and frames that the MCAP importer gives a recorded run
 (the topics of :mod:`activescout.recording.topics`: ``/scout/camera/rgb`` in frame
-``camera_image_plane``, ``/tf`` world -> camera, ``/targets/true``, ...), plus the
+``camera_image_plane``, ``/tf`` world -> camera, ``/targets/true``, ...; with several
+scouts every scout's position and heading, ``/scout/pose`` and ``/scout_k/pose``, and its
+goal and planned path, ``/planner/...`` and ``/scout_k/{goal,trajectory}``, each scout in
+its own colour; the camera frustum and images are scout 0's), plus the
 ``/metrics`` scalars of ``activescout view``, so one blueprint (``rerun_view.blueprint``)
 lays out both. :class:`activescout.recording.sink.TeeRecorder` puts it next to the
 episode's own recorder::
@@ -22,7 +25,7 @@ from activescout.camera import Intrinsics, pose_to_matrix
 from activescout.recording import topics
 from activescout.recording.mcap_log import GL_TO_OPTICAL, STEP_NS
 from activescout.recording.sink import ControlStep
-from activescout.report.plots import target_color
+from activescout.report.plots import scout_color, target_color
 from activescout.report.rerun_view import (
     APP_ID,
     METRICS_ENTITY,
@@ -99,6 +102,7 @@ class RerunLiveSink:
                 child_frame=IMAGE_PLANE,
             ),
         )
+        self._scout_poses(record)
         if record.rgb is not None:
             plane = rr.CoordinateFrame(IMAGE_PLANE)
             rec.log(topics.CAMERA_RGB, rr.Image(record.rgb), plane)
@@ -154,19 +158,40 @@ class RerunLiveSink:
             ),
             world,
         )
-        rec.log(
-            topics.GOAL,
-            rr.Points3D(plan.goal[None, :3], radii=5.0, colors=[(255, 60, 60)]),
-            world,
-        )
-        rec.log(
-            topics.TRAJECTORY,
-            rr.LineStrips3D([trajectory.poses[:, :3]], colors=[(31, 79, 209)]),
-            world,
-        )
+        self._plan(0, plan, trajectory)
         for name, value in (belief_metrics or {}).items():
             if np.isfinite(value):
                 rec.log(f"{METRICS_ENTITY}/belief/{name}", rr.Scalars(float(value)))
+
+    def scout_plan(self, step: int, scout: int, plan, trajectory) -> None:
+        """Scout ``scout`` >= 1: its goal and planned path (its candidates: planning.csv)."""
+        self._time(step)
+        self._plan(scout, plan, trajectory)
+
+    def _plan(self, scout: int, plan, trajectory) -> None:
+        rr = self.rr
+        goal, path = ((topics.GOAL, topics.TRAJECTORY) if scout == 0 else
+                      (topics.extra_scout(scout, "goal"), topics.extra_scout(scout, "trajectory")))
+        world = rr.CoordinateFrame("world")
+        self.rec.log(goal, rr.Points3D(plan.goal[None, :3], radii=5.0, colors=[(255, 60, 60)]),
+                     world)
+        self.rec.log(path, rr.LineStrips3D([trajectory.poses[:, :3]],
+                                           colors=[_rgb(scout_color(scout))]), world)
+
+    def _scout_poses(self, record: ControlStep) -> None:
+        """Every scout's position and heading (yaw, pitch) as a point and a 20 m arrow."""
+        rr = self.rr
+        poses = np.atleast_2d(record.pose if record.scout_poses is None else record.scout_poses)
+        heading = -pose_to_matrix(poses)[:, :3, 2]  # the OpenGL camera looks along -z
+        world = rr.CoordinateFrame("world")
+        for k, (pose, direction) in enumerate(zip(poses, heading, strict=True)):
+            entity = topics.SCOUT_POSE if k == 0 else topics.extra_scout(k, "pose")
+            color = [_rgb(scout_color(k))]
+            self.rec.log(entity, rr.Points3D(pose[None, :3], radii=4.0, colors=color,
+                                             labels=[f"scout {k}"]), world)
+            self.rec.log(f"{entity}/heading", rr.Arrows3D(origins=pose[None, :3],
+                                                         vectors=20.0 * direction[None],
+                                                         colors=color), world)
 
     def belief_snapshot(self, step: int, pose: np.ndarray, snapshot: dict) -> None:
         """The belief's view (the NeRF's render, its solid voxels) is in the recording
@@ -183,6 +208,10 @@ class RerunLiveSink:
         seconds = step * STEP_NS / 1e9
         for name in TIMELINES:
             self.rec.set_time(name, duration=seconds)
+
+
+def _rgb(color) -> tuple[int, int, int]:
+    return tuple(int(255 * c) for c in color[:3])
 
 
 def _filter_colors(rows: np.ndarray, row_target_ids, rel_weight: np.ndarray) -> np.ndarray:

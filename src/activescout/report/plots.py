@@ -27,6 +27,14 @@ BUILDING_COLOR = "#b9b9b9"
 MAX_ALPHA = 0.3  # the max-over-targets curve, in light opacity (paper, Figure 5)
 
 
+def scout_color(k: int):
+    """Scout 0 in the scout blue; scouts 1, 2, ... in dark hues apart from the targets'."""
+    if k == 0:
+        return matplotlib.colors.to_rgb(SCOUT_COLOR)
+    palette = plt.get_cmap("Dark2").colors
+    return palette[(k - 1) % len(palette)]
+
+
 def target_color(i: int):
     palette = plt.get_cmap("tab10").colors
     # tab10 without its blue (index 0): blue is the scout's colour
