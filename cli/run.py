@@ -45,8 +45,8 @@ def run(
         "the views chosen before it) or independent (each alone). [default: greedy]"
     ),
     scout_separation_m: float = typer.Option(
-        None, help="Least distance between two scouts' waypoints and survey starts (m). "
-        "[default: 30]"
+        None, help="Least distance between two scouts (m): survey starts, waypoints, and "
+        "their legs at every control step (a scout with no such leg holds). [default: 30]"
     ),
     seed: int = typer.Option(None, help="Seed of every random choice. [default: 88]"),
     planning_steps: int = typer.Option(None, help="Planning steps after the survey. [default: 40]"),

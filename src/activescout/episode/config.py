@@ -61,7 +61,7 @@ class EpisodeConfig:
     # several scouts (episode.scouts): one filter bank takes all their views
     scouts: int = 1
     joint: str = "greedy"  # JOINT_RULES
-    # least distance between the waypoints (and survey starts) of two scouts
+    # least distance between two scouts: survey starts, waypoints, legs at every step
     scout_separation_m: float = 30.0
     # protocol (paper, "Simulation Experiments")
     survey_images: int = 30

@@ -10,11 +10,12 @@ Starts closer than ``scout_separation_m`` to another (a snap that lands two scou
 together, or more scouts than the circle holds) are refused with a UserError before a
 run folder exists.
 
-Separation while planning (:func:`activescout.planning.planner.far_enough`): a
-candidate waypoint of a scout closer than ``scout_separation_m`` (3-D distance) to a
-waypoint another scout has already chosen this planning step is dropped before scoring.
-The legs between waypoints are not planned around each other; the episode records a
-warning when two scouts pass closer than the separation at one control step.
+Separation while planning (``ScoutPlanner.plan_joint``, docs/design.md "Several
+scouts"): a scout's waypoint keeps ``scout_separation_m`` (3-D) from the waypoints chosen
+before it, and its leg keeps it at every control step from the other scouts at the same
+step (:func:`activescout.planning.planner.paths_apart`); a scout with no such candidate
+holds its pose for the leg. The episode still warns when two scouts pass closer (the
+simulator's hold outside a real building can cause it).
 """
 
 from __future__ import annotations
