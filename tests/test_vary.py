@@ -111,9 +111,14 @@ def test_the_varied_table_is_te_mean_and_std_over_seeds_per_value(varied_runs, t
     assert "| p | gt-mi | active | greedy | 2 | 2 | 65.000 ± 5.000 |" in markdown
     assert "| p | gt-mi | active | independent | 2 | 2 | 90.000 ± 10.000 |" in markdown
     assert "TE against joint, scouts" in report.markdown and markdown in report.markdown
-    # Table II of the same runs is unchanged in layout; the per-run table has the fields
+    # Table II keeps the varied values apart in its method labels; runs.csv has the fields
+    table_2 = pd.read_csv(tmp_path / "report" / "table.csv")
+    assert len(table_2) == len(ERRORS)
+    row = table_2[table_2["method"] == "gt-mi [joint=independent scouts=2]"].iloc[0]
+    assert (row["map"], row["seeds"], row["te_mean_m"]) == ("p", 2, pytest.approx(90.0))
     per_run = pd.read_csv(tmp_path / "report" / "runs.csv")
     assert {"joint", "scouts"} <= set(per_run.columns)
+    assert set(per_run["method"]) == {"gt-mi"}
 
 
 def test_the_varied_plot_has_one_panel_per_map(varied_runs, tmp_path):

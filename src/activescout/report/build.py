@@ -27,14 +27,17 @@ from activescout.report import plots
 from activescout.report.runs import Run, load_runs
 from activescout.report.table import (
     check_estimator,
+    config_value,
     runs_table,
     to_latex,
     to_markdown,
     tracking_table,
     varied_fields,
+    varied_label,
     varied_markdown,
     varied_table,
     with_paper,
+    with_varied_methods,
 )
 
 CityLoader = Callable[[str], object]
@@ -77,7 +80,7 @@ def write_report(
     warnings = [w for run in runs for w in run.warnings]
     varied = varied_fields(runs)
     per_run = runs_table(runs, estimator, varied)
-    table = tracking_table(per_run)
+    table = tracking_table(with_varied_methods(per_run, varied))
     if compare_paper:
         table = with_paper(table)
     markdown = to_markdown(table)
@@ -90,7 +93,11 @@ def write_report(
         extra, markdown_varied = _varied_files(per_run, varied, out)
         files += extra
         markdown += f"\nTE against {', '.join(varied)}:\n\n{markdown_varied}"
-    files += plots.save(plots.comparison_figure(runs), out / "comparison")
+
+    def method_of(run: Run) -> str:
+        return varied_label(run.method, {k: config_value(run, k) for k in varied})
+
+    files += plots.save(plots.comparison_figure(runs, method_of), out / "comparison")
     psnr = plots.psnr_comparison_figure(runs)
     if psnr is not None:
         files += plots.save(psnr, out / "psnr")

@@ -246,16 +246,19 @@ def _line_label(row, lines: list[str]) -> str:
     return ", ".join(parts)
 
 
-def comparison_figure(runs: list[Run]):
+def comparison_figure(runs: list[Run], method_of=None):
     """Mean tracking error over targets per step, mean and ±1 std band over seeds, one
-    panel per (map, target policy), one curve per method."""
+    panel per (map, target policy), one curve per method (``method_of(run)``, default
+    ``run.method``; the report labels runs of different varied values apart)."""
+    method_of = method_of or (lambda run: run.method)
     groups: dict[tuple[str, str], dict[str, list[Run]]] = {}
     for run in runs:
-        groups.setdefault((run.map, run.target_policy), {}).setdefault(run.method, []).append(run)
+        groups.setdefault((run.map, run.target_policy), {}).setdefault(
+            method_of(run), []).append(run)
     n = len(groups)
     fig, axes = plt.subplots(n, 1, figsize=(8.0, 3.4 * n), squeeze=False)
     cmap = plt.get_cmap("tab10")
-    methods = sorted({r.method for r in runs})
+    methods = sorted({method_of(r) for r in runs})
     for ax, ((map_name, target_policy), by_method) in zip(
         axes[:, 0], sorted(groups.items()), strict=True
     ):

@@ -114,6 +114,25 @@ def varied_fields(runs: list[Run]) -> list[str]:
     return sorted(names, key=lambda n: (n == "scouts", n))
 
 
+def varied_label(method: str, values: dict) -> str:
+    """``gt-mi [joint=greedy scouts=2]``: a method label that keeps runs of different
+    varied values apart in Table II and the comparison figure."""
+    if not values:
+        return method
+    return f"{method} [{' '.join(f'{k}={v}' for k, v in values.items())}]"
+
+
+def with_varied_methods(per_run: pd.DataFrame, varied: list[str]) -> pd.DataFrame:
+    """The per-run table with each method labelled by its varied values
+    (:func:`varied_label`), so that Table II never pools them."""
+    if not varied:
+        return per_run
+    out = per_run.copy()
+    out["method"] = [varied_label(m, {k: r[k] for k in varied})
+                     for m, (_, r) in zip(per_run["method"], per_run.iterrows(), strict=True)]
+    return out
+
+
 def varied_table(per_run: pd.DataFrame, varied: list[str]) -> pd.DataFrame:
     """TE against the varied fields: one row per (map, method, target policy, value of
     each varied field), TE mean as mean and std over the seeds (population std, as
