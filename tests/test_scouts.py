@@ -445,13 +445,19 @@ def test_a_sweep_varies_the_number_of_scouts(monkeypatch, tmp_path):
     path = tmp_path / "sweep.toml"
     path.write_text('maps = ["tiny"]\npolicies = ["gt-mi"]\nseeds = [3]\n[settings]\n'
                     + "".join(f"{k} = {v}\n" for k, v in settings.items())
-                    + "[vary]\nscouts = [1, 2]\n")
+                    + "[vary]\nscouts = [1]\n")
     out = tmp_path / "sweep"
+    # the flag replaces the file's vary.scouts
     result = CliRunner().invoke(app, ["sweep", "--file", str(path), "--set", "joint=greedy",
-                                      "--executor", "inline", "--no-report", "--out", str(out)])
+                                      "--vary", "scouts=1,2", "--executor", "inline",
+                                      "--out", str(out)])
     assert result.exit_code == 0, result.output
     folders = sorted(p for p in out.iterdir() if (p / "metrics.csv").is_file())
     assert len(folders) == 2
+    assert [f.name.split("-")[-2] for f in folders] == ["scouts1", "scouts2"]
+    varied = pd.read_csv(out / "report" / "varied.csv")
+    assert varied[["joint", "scouts"]].values.tolist() == [["greedy", 1], ["greedy", 2]]
+    assert (out / "report" / "te_vs_scouts.png").is_file()
     columns = {len(pd.read_csv(f / "metrics.csv").filter(like="x_m").columns) for f in folders}
     assert columns == {1, 2}  # x_m, and x_m + x_m_1
 

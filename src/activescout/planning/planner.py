@@ -117,10 +117,10 @@ class ScoutPlanner:
         among its admissible candidates (:meth:`_admissible`: waypoints and paths that keep
         ``separation_m`` from the other scouts); ``trajectory_for(scout, start_pose,
         goal_pose)`` plans the chosen candidate's leg (:attr:`Plan.trajectory`), which is
-        checked by the same rule and, if it comes closer than its straight nominal leg
-        did (a detour around a building), the candidate is dropped and the choice drawn
-        again from the rest. A scout with no admissible candidate holds its pose for the
-        leg (:func:`hold`, safe by the rule).
+        checked by the same rule (:meth:`_fly`): a leg that breaks it (a detour around a
+        building, where the nominal straight leg did not) drops the candidate and the
+        choice is drawn again from the rest. A scout with no admissible candidate holds
+        its pose for the leg (:meth:`_hold`, safe by the rule).
 
         ``joint="greedy"`` (sequential greedy): scout j scores candidate c by
         :meth:`Objective.gain <activescout.planning.objectives.Objective.gain>`, what its
@@ -197,7 +197,7 @@ class ScoutPlanner:
         """The plan with its chosen candidate's trajectory; a candidate whose trajectory
         comes closer than the separation to ``reserved`` is dropped and the choice drawn
         again among the rest (the choice rule's distribution over the candidates whose
-        trajectories keep it); none left: :func:`hold`."""
+        trajectories keep it); none left: :meth:`_hold`."""
         tried = np.zeros(len(plan.scores), dtype=bool)
         while True:
             trajectory = trajectory_for(k, starts[k], plan.goal)
