@@ -68,13 +68,13 @@ def test_cli_sweep_refuses_bad_vary_values_before_any_folder(tmp_path, vary, mes
 
 
 # -- the report -----------------------------------------------------------------------------
-def _write_run(root, map_name, joint, scouts, seed, error_m):
+def _write_run(root, map_name, joint, scouts, seed, error_m, **fields):
     """A run folder by hand: config.json, summary.json and a metrics.csv whose two
     targets keep the error ``error_m`` (TE mean = error_m) for 3 steps."""
-    folder = root / f"{map_name}-{joint}-k{scouts}-s{seed}"
-    folder.mkdir(parents=True)
     config = {"map": map_name, "policy": "gt-mi", "target_policy": "active", "seed": seed,
-              "scouts": scouts, "joint": joint, "survey_images": 1}
+              "scouts": scouts, "joint": joint, "survey_images": 1, **fields}
+    folder = root / f"{map_name}-{config['policy']}-{joint}-k{scouts}-s{seed}"
+    folder.mkdir(parents=True)
     (folder / "config.json").write_text(json.dumps({"config": config}))
     (folder / "summary.json").write_text(json.dumps({"status": "complete", **config}))
     pd.DataFrame({"step": [0, 1, 2], "error_m_0": [error_m] * 3,
@@ -141,6 +141,10 @@ def test_scouts_alone_varied_still_names_the_joint_mode(tmp_path):
 def test_runs_of_one_config_have_no_varied_table(tmp_path):
     for seed in (1, 2):
         _write_run(tmp_path / "sweep", "p", "greedy", 1, seed, 50.0)
+        # a NeRF run records its training steps and precision, a known-map run none:
+        # fields that differ between Table II rows only
+        _write_run(tmp_path / "sweep", "p", "greedy", 1, seed, 40.0, policy="nerf-mi",
+                   nerf_steps=100, precision="fp32")
     report = write_report([tmp_path / "sweep"], tmp_path / "report", plots_per_run=False)
     assert not (tmp_path / "report" / "varied.csv").exists()
     assert "TE against" not in report.markdown

@@ -103,12 +103,18 @@ def config_value(run: Run, name: str):
 
 
 def varied_fields(runs: list[Run]) -> list[str]:
-    """The config fields (besides map, policy, target policy and seed) on which the runs
-    differ: a sweep's ``--vary`` / ``[vary]`` axes, or runs of different settings put
-    together. With ``scouts`` also ``joint`` (how several scouts planned), and ``scouts``
-    last, so a table reads map, method, joint, K."""
+    """The config fields (besides map, policy, target policy and seed) on which runs of
+    one Table II row (map, method, target policy) differ: a sweep's ``--vary`` /
+    ``[vary]`` axes, or runs of different settings put together. A field that differs
+    only between rows (a NeRF run's training steps against a known-map run's 0) is no
+    varied field. With ``scouts`` also ``joint`` (how several scouts planned), and
+    ``scouts`` last, so a table reads map, method, joint, K."""
+    rows: dict[tuple, list[Run]] = {}
+    for run in runs:
+        rows.setdefault((run.map, run.method, run.target_policy), []).append(run)
     names = [n for n in _DEFAULTS if n not in AXIS_FIELDS
-             and len({repr(config_value(r, n)) for r in runs}) > 1]
+             and any(len({repr(config_value(r, n)) for r in row}) > 1
+                     for row in rows.values())]
     if "scouts" in names and "joint" not in names:
         names.append("joint")
     return sorted(names, key=lambda n: (n == "scouts", n))
