@@ -30,7 +30,6 @@ from activescout.errors import UserError
 from activescout.maps.city import META_FILE, CityMap, build_city, save_city
 from activescout.maps.heights import DEFAULT_HEIGHT_M, LEVEL_HEIGHT_M
 from activescout.maps.osm import NoBuildingsError, OsmExtract, read_osm
-from activescout.maps.preview import render_preview
 from activescout.maps.projection import LocalProjection
 from activescout.maps.scene import SceneParams
 from activescout.maps.store import bundled_dir, bundled_scenes, writable_maps_dir
@@ -86,6 +85,10 @@ def build_from_osm_file(path: Path, name: str, origin: tuple[float, float] | Non
     ``origin`` or the centre of the data's bounding box. ``keep_source`` copies the
     extract into the map folder as ``source.osm`` (downloads are kept that way).
     """
+    # matplotlib is imported here, not with this module, which the CLI imports for every
+    # command (to register `fetch-map`)
+    from activescout.maps.preview import render_preview
+
     started = time.perf_counter()
     progress = progress or _quiet
     folder = target_folder(name, force)

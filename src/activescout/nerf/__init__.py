@@ -3,34 +3,16 @@
 `NerfEnsemble(scene_box_m, config, device, seed, map_name)` with `observe`, `train`,
 `render`, `render_batch`, `density`, `transmittance`, `psnr`, `save` / `load`;
 `get_profile("cpu-fast" | "paper" | "tiny")` for its settings. See nerf/README.md.
+The names below load their module on first use: the settings (`nerf.config`) and the
+CPU checks (`nerf.precision`) are read without importing torch.
 """
 
-from activescout.nerf.config import (
-    PROFILES,
-    EncodingConfig,
-    FieldConfig,
-    NerfConfig,
-    SamplerConfig,
-    TrainerConfig,
-    get_profile,
-)
-from activescout.nerf.ensemble import NerfEnsemble, city_scene_box, psnr_db, resolve_device
-from activescout.nerf.mixture import add_mixture, mixture_moments
-from activescout.nerf.trainer import NonFiniteLossError
+from activescout._lazy import lazy_exports
 
-__all__ = [
-    "PROFILES",
-    "EncodingConfig",
-    "FieldConfig",
-    "NerfConfig",
-    "NerfEnsemble",
-    "NonFiniteLossError",
-    "SamplerConfig",
-    "TrainerConfig",
-    "add_mixture",
-    "city_scene_box",
-    "get_profile",
-    "mixture_moments",
-    "psnr_db",
-    "resolve_device",
-]
+__all__, __getattr__, __dir__ = lazy_exports(globals(), {
+    "config": ["PROFILES", "EncodingConfig", "FieldConfig", "NerfConfig", "SamplerConfig",
+               "TrainerConfig", "get_profile"],
+    "ensemble": ["NerfEnsemble", "city_scene_box", "psnr_db", "resolve_device"],
+    "mixture": ["add_mixture", "mixture_moments"],
+    "trainer": ["NonFiniteLossError"],
+})

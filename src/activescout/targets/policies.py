@@ -17,11 +17,14 @@ buffer (see :class:`SeenBuffer`) and its resets.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse import csgraph
 
-from activescout.maps.city import CityMap
+if TYPE_CHECKING:  # for annotations only: maps.city imports trimesh
+    from activescout.maps.city import CityMap
 
 
 class TargetPolicy:
