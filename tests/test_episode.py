@@ -4,6 +4,7 @@ from collections import Counter
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import SHORT_EPISODE
 
 from activescout.episode.runner import run_episode
 from activescout.errors import UserError
@@ -101,7 +102,7 @@ def test_tracking_improves_on_stationary_targets(tmp_path, small_city, tiny_conf
 def test_metrics_record_both_estimators_and_the_summary_uses_the_configs(
     tmp_path, small_city, tiny_config, estimator
 ):
-    config = tiny_config.override(estimator=estimator, planning_steps=2)
+    config = tiny_config.override(estimator=estimator, **SHORT_EPISODE)
     summary = run_episode(config, tmp_path / "run", city=small_city)
     metrics = pd.read_csv(tmp_path / "run" / "metrics.csv")
     ids = range(config.targets)
@@ -120,8 +121,8 @@ def test_stationary_targets_skip_the_motion_step_unless_asked(tmp_path, small_ci
     it spreads out again between detections."""
     spread = {}
     for predict in (False, True):
-        config = tiny_config.override(target_policy="stationary", planning_steps=2,
-                                      predict_stationary=predict)
+        config = tiny_config.override(target_policy="stationary", predict_stationary=predict,
+                                      **SHORT_EPISODE)
         run_episode(config, tmp_path / f"p{predict}", city=small_city)
         metrics = pd.read_csv(tmp_path / f"p{predict}" / "metrics.csv")
         spread[predict] = metrics[[f"error_m_{i}" for i in range(config.targets)]].to_numpy()

@@ -268,11 +268,12 @@ def test_nan_in_training_stops_the_run_with_its_recording_intact(tmp_path, small
         raise NonFiniteLossError("training step 1 gave a non-finite loss")
 
     monkeypatch.setattr(Trainer, "train", diverge)
+    config = nerf_config.override(survey_images=2)  # the run stops at the survey's end
     with pytest.raises(UserError, match="diverged"):
-        run_episode(nerf_config, tmp_path / "run", city=small_city)
+        run_episode(config, tmp_path / "run", city=small_city)
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["status"] == "failed" and "diverged" in summary["error"]
-    assert summary["steps"] == nerf_config.survey_images  # the survey, then the first update
+    assert summary["steps"] == config.survey_images  # the survey, then the first update
     messages, complete = read_log(tmp_path / "run" / "episode.mcap")
     assert complete and messages
 
