@@ -35,21 +35,32 @@ def _views(rng, n):
                             rng.uniform(40.0, 75.0, n), yaw, np.full(n, -35.0)])
 
 
-@pytest.fixture(scope="module")
-def observed(city):
-    """A NeRF that has seen 12 images of the boxes (visibility needs no training: it
-    reads the surfaces the depth images mark) and 100 candidate poses over the city."""
+def _observed(city, n_images, image_px):
+    """A NeRF that has seen ``n_images`` images of the boxes (visibility needs no
+    training: it reads the surfaces the depth images mark) and 100 candidate poses."""
     from activescout.sim import World
 
-    world = World(city, Intrinsics(64, 64))
+    world = World(city, Intrinsics(image_px, image_px))
     nerf = NerfEnsemble(city_scene_box(city), get_profile("tiny"), seed=3, map_name="boxes")
     rng = np.random.default_rng(0)
-    for pose in _views(rng, 12):
+    for pose in _views(rng, n_images):
         nerf.observe(*world.render(pose), pose)
     poses = np.column_stack([rng.uniform(-90, 90, 100), rng.uniform(-90, 90, 100),
                              rng.uniform(30, 80, 100), rng.uniform(-180, 180, 100),
                              np.full(100, -35.0)])
     return nerf, poses
+
+
+@pytest.fixture(scope="module")
+def observed(city):
+    """12 images of 64 px: enough surface for the comparison with the voxel march."""
+    return _observed(city, 12, 64)
+
+
+@pytest.fixture(scope="module")
+def glimpsed(city):
+    """3 images of 32 px: some surfaces, for tests that need any."""
+    return _observed(city, 3, 32)
 
 
 def _belief(city, nerf, visibility):
@@ -67,6 +78,7 @@ def test_column_tops_are_the_top_of_each_columns_highest_marked_cell():
     np.testing.assert_allclose(tops, [[2.0, -2.0, -2.0], [-2.0, -2.0, 4.0]])  # rows along y
 
 
+@pytest.mark.slow  # ~4 s; the fast loop keeps the unit test above and the kernel's dense march
 def test_column_tops_agree_with_the_exact_voxel_march(city, observed):
     nerf, poses = observed
     columns, march = _belief(city, nerf, "heightfield"), _belief(city, nerf, "render")
@@ -84,8 +96,8 @@ def test_column_tops_agree_with_the_exact_voxel_march(city, observed):
     assert (ours == snapped)[in_view].mean() >= 0.95  # 96.1 %
 
 
-def test_the_columns_follow_new_images(city, observed):
-    nerf, poses = observed
+def test_the_columns_follow_new_images(city, glimpsed):
+    nerf, poses = glimpsed
     blind = NerfEnsemble(city_scene_box(city), get_profile("tiny"), seed=3, map_name="boxes")
     belief = _belief(city, blind, "heightfield")
     in_view = belief._in_fov_turn(poses[:5])
