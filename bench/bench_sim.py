@@ -22,14 +22,13 @@ Targets of issue 3 on a 2-core machine: >= 20 frames/s; < 10 ms beyond the rende
 from __future__ import annotations
 
 import argparse
-import platform
 import time
-from pathlib import Path
 
 import numpy as np
 
 from activescout.camera import Intrinsics, pose_to_matrix, yaw_turn
 from activescout.maps import load_city
+from activescout.nerf.precision import cpu_info
 from activescout.sim import World
 from activescout.sim.headless import pyrender, shared_renderer
 from activescout.sim.raycast import RayVisibility
@@ -52,17 +51,6 @@ def candidate_poses(world: World, n: int, rng: np.random.Generator) -> np.ndarra
                                  scene.survey_pitch_deg + rng.uniform(-10, 10, 4 * n)])
         poses = np.concatenate([poses, batch[world.is_free(batch[:, :3])]])
     return poses[:n]
-
-
-def cpu_name() -> str:
-    """The CPU's model name (Linux), for the record of where a figure was measured."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def best_of(fn, repeats: int) -> float:
@@ -219,7 +207,7 @@ def main() -> None:
     print(f"map {args.map}: {len(city.mesh.faces)} triangles, {city.grid.n_cells} cells; "
           f"visibility renders {world.visibility_intrinsics.width_px} px; height field "
           f"{city.heights.top_m.shape[1]} x {city.heights.top_m.shape[0]} texels of "
-          f"{city.heights.resolution_m:.0f} m; CPU {cpu_name()}")
+          f"{city.heights.resolution_m:.0f} m; CPU {cpu_info()['model']}")
     bench_rgbd(world, poses[:args.frames], args.repeats)
     bench_one_pose(world, poses[:args.frames], args.repeats)
     bench_turn(world, poses[:args.positions], args.baseline_views, args.baseline_rays,
