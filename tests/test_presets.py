@@ -106,6 +106,8 @@ def test_bad_names_exit_2_with_one_error_line_and_no_run_folder(cli, tmp_path, a
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.slow  # a fresh interpreter imports the whole CLI (~3 s); the fast loop runs the
+# same entry point in-process through the `cli` fixture (the tests above)
 def test_the_installed_command_prints_the_one_line_and_exits_2(tmp_path):
     """The same contract across a real process boundary (no traceback, no progress bar)."""
     done = _cli("run", "--preset", "paper", "--run-dir", str(tmp_path / "run"))
