@@ -75,8 +75,9 @@ def _dense_reference(heights, camera_m, points_m, step_texels=0.02):
     length = np.linalg.norm((points_m - camera_m)[:, :2], axis=1) / heights.resolution_m
     n = int(np.ceil(length.max() / step_texels)) + 2
     t = np.linspace(0.0, 1.0, n)
-    samples = points_m[:, None, :] + t[None, :, None] * (camera_m - points_m)[:, None, :]
-    return np.all(samples[..., 2] >= heights.top_at(samples[..., :2]), axis=1)
+    along = camera_m - points_m
+    x, y, z = (points_m[:, k, None] + t * along[:, k, None] for k in range(3))
+    return np.all(z >= heights.top_at(np.stack([x, y], axis=-1)), axis=1)
 
 
 def test_line_of_sight_matches_a_dense_march_on_random_blocks():
