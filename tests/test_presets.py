@@ -69,7 +69,8 @@ def test_unknown_preset_lists_the_presets():
         load_preset("paper")
 
 
-@pytest.mark.parametrize("policy", ["gt-random", "gt-mi"])
+# gt-mi under the preset is slow: the fast loop runs gt-mi episodes in test_episode.py
+@pytest.mark.parametrize("policy", ["gt-random", pytest.param("gt-mi", marks=pytest.mark.slow)])
 def test_episodes_run_under_the_reference_preset_and_with_a_random_scout(
     tmp_path, small_city, policy
 ):

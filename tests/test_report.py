@@ -364,6 +364,7 @@ def _listening(port: int) -> bool:
 
 # the server's own .rrd ends without Rerun's footer when it is stopped; it reads whole
 @pytest.mark.filterwarnings("ignore:RRD file has no footer")
+@pytest.mark.slow  # end to end: a real Rerun server process (~3 s of CPU, and its start)
 def test_run_live_streams_to_a_viewer_server(tmp_path, small_city):
     """`run --live --live-address`: the episode reaches a real Rerun server over gRPC (a
     headless `rerun --save` on loopback, standing in for a viewer)."""
