@@ -69,7 +69,8 @@ def test_unknown_preset_lists_the_presets():
         load_preset("paper")
 
 
-@pytest.mark.parametrize("policy", ["gt-random", "gt-mi"])
+# gt-mi under the preset is slow: the fast loop runs gt-mi episodes in test_episode.py
+@pytest.mark.parametrize("policy", ["gt-random", pytest.param("gt-mi", marks=pytest.mark.slow)])
 def test_episodes_run_under_the_reference_preset_and_with_a_random_scout(
     tmp_path, small_city, policy
 ):
@@ -106,6 +107,8 @@ def test_bad_names_exit_2_with_one_error_line_and_no_run_folder(cli, tmp_path, a
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.slow  # a fresh interpreter imports the whole CLI (~3 s); the fast loop runs the
+# same entry point in-process through the `cli` fixture (the tests above)
 def test_the_installed_command_prints_the_one_line_and_exits_2(tmp_path):
     """The same contract across a real process boundary (no traceback, no progress bar)."""
     done = _cli("run", "--preset", "paper", "--run-dir", str(tmp_path / "run"))
