@@ -87,16 +87,18 @@ ERRORS = {("p", "greedy", 1): (100.0, 120.0), ("p", "greedy", 2): (60.0, 70.0),
           ("n", "greedy", 1): (50.0, 50.0), ("n", "greedy", 2): (30.0, 40.0)}
 
 
-@pytest.fixture
-def varied_runs(tmp_path):
+@pytest.fixture(scope="module")
+def varied_report(tmp_path_factory):
+    """One report of the ERRORS runs, shared: writing its figures is most of its cost."""
+    root = tmp_path_factory.mktemp("varied")
     for (map_name, joint, scouts), errors in ERRORS.items():
         for seed, error_m in zip((1, 2), errors, strict=True):
-            _write_run(tmp_path / "sweep", map_name, joint, scouts, seed, error_m)
-    return tmp_path / "sweep"
+            _write_run(root / "sweep", map_name, joint, scouts, seed, error_m)
+    return write_report([root / "sweep"], root / "report", plots_per_run=False), root
 
 
-def test_the_varied_table_is_te_mean_and_std_over_seeds_per_value(varied_runs, tmp_path):
-    report = write_report([varied_runs], tmp_path / "report", plots_per_run=False)
+def test_the_varied_table_is_te_mean_and_std_over_seeds_per_value(varied_report):
+    report, tmp_path = varied_report
     assert varied_fields(report.runs) == ["joint", "scouts"]
     table = pd.read_csv(tmp_path / "report" / "varied.csv")
     assert list(table.columns[:5]) == ["map", "method", "target_policy", "joint", "scouts"]
@@ -121,8 +123,8 @@ def test_the_varied_table_is_te_mean_and_std_over_seeds_per_value(varied_runs, t
     assert set(per_run["method"]) == {"gt-mi"}
 
 
-def test_the_varied_plot_has_one_panel_per_map(varied_runs, tmp_path):
-    report = write_report([varied_runs], tmp_path / "report", plots_per_run=False)
+def test_the_varied_plot_has_one_panel_per_map(varied_report):
+    report, tmp_path = varied_report
     png = tmp_path / "report" / "te_vs_scouts.png"
     assert png in report.files
     with Image.open(png) as image:
