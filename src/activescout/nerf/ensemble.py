@@ -13,6 +13,7 @@ from torch import nn
 
 from activescout.camera import Intrinsics, validate_pose, world_rays
 from activescout.errors import UserError
+from activescout.nerf import grid_kernels
 from activescout.nerf.buffer import ImageBuffer
 from activescout.nerf.config import NerfConfig, get_profile
 from activescout.nerf.field import Field
@@ -177,7 +178,7 @@ class NerfEnsemble:
         oy, ox = self.rng.integers(0, stride, size=2)
         o, d = world_rays(pose, intr)
         hit = depth_m > 0
-        surface = o[hit] + depth_m[hit, None] * d[hit]
+        surface = o[0, 0] + depth_m[hit, None] * d[hit]  # one origin: o[hit]'s values
         o, d, depth = (a[oy::stride, ox::stride] for a in (o, d, depth_m))
         o, d = self._tensor(o.reshape(-1, 3)), self._tensor(d.reshape(-1, 3))
         depth = self._tensor(depth.reshape(-1))
@@ -187,14 +188,19 @@ class NerfEnsemble:
         end = torch.where(depth > 0, depth - 1.5 * cell / dn, t_far)
         step = cell / dn
         n = int(torch.clamp(end / step, min=0).max().ceil()) + 1
-        chunk = max(1, MARK_CHUNK_POINTS // max(n, 1))
         no_points = torch.zeros(0, 3, device=self.device)
-        for i in range(0, len(o), chunk):  # memory bound, not a loop over rays
-            sl = slice(i, i + chunk)
-            t = step[sl, None] * (torch.arange(n, device=self.device) + 0.5)
-            pts = o[sl, None] + t[..., None] * d[sl, None]
-            self.occupancy.mark(pts[t < end[sl, None]], no_points)
-        self.occupancy.mark(no_points, self._tensor(surface))
+        grid = self.occupancy
+        if grid_kernels.applies(o, grid.seen):  # one loop per ray, the same cells
+            grid_kernels.mark_free(grid.seen, o, d, step, end, n, grid.lo, grid.cell,
+                                   grid.dims)
+        else:
+            chunk = max(1, MARK_CHUNK_POINTS // max(n, 1))
+            for i in range(0, len(o), chunk):  # memory bound, not a loop over rays
+                sl = slice(i, i + chunk)
+                t = step[sl, None] * (torch.arange(n, device=self.device) + 0.5)
+                pts = o[sl, None] + t[..., None] * d[sl, None]
+                grid.mark(pts[t < end[sl, None]], no_points)
+        grid.mark(no_points, self._tensor(surface))
 
     def _tensor(self, array: np.ndarray) -> torch.Tensor:
         return torch.as_tensor(np.ascontiguousarray(array), dtype=torch.float32,

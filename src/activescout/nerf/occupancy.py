@@ -21,6 +21,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from activescout.nerf import grid_kernels
+
 
 class OccupancyGrid:
     def __init__(self, lo_m: np.ndarray, hi_m: np.ndarray, cell_m: float, coarse_factor: int,
@@ -136,11 +138,17 @@ class OccupancyGrid:
     def mark(self, free_points_m: torch.Tensor, surface_points_m: torch.Tensor) -> None:
         """Cells holding ``free_points_m`` (in front of an observed surface) become seen;
         cells holding ``surface_points_m`` become surface."""
-        flat, inside = self.cell_index(free_points_m)
-        self.seen[flat[inside]] = True
-        flat, inside = self.cell_index(surface_points_m)
-        self.seen[flat[inside]] = True
-        self.surface[flat[inside]] = True
+        if grid_kernels.applies(free_points_m, surface_points_m, self.seen):
+            grid_kernels.mark_points(self.seen, self.seen, free_points_m, self.lo, self.cell,
+                                     self.dims)
+            grid_kernels.mark_points(self.seen, self.surface, surface_points_m, self.lo,
+                                     self.cell, self.dims)
+        else:
+            flat, inside = self.cell_index(free_points_m)
+            self.seen[flat[inside]] = True
+            flat, inside = self.cell_index(surface_points_m)
+            self.seen[flat[inside]] = True
+            self.surface[flat[inside]] = True
         self._forget_derived()
 
     @torch.no_grad()

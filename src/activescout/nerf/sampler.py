@@ -21,6 +21,7 @@ import math
 
 import torch
 
+from activescout.nerf import grid_kernels
 from activescout.nerf.config import SamplerConfig
 from activescout.nerf.occupancy import OccupancyGrid
 
@@ -76,6 +77,11 @@ def occupied_intervals(origins: torch.Tensor, directions: torch.Tensor, t_near: 
     step0 = cfg.coarse_step_m / dir_norm
     length = (t_far - t_near).clamp(min=0.0)
     n0 = max(1, int(math.ceil(float((length / step0).max())))) if len(length) else 1
+    splits = max(1, int(math.ceil(cfg.coarse_step_m / cfg.fine_step_m)))
+    u = torch.arange(splits, device=origins.device, dtype=origins.dtype) / splits
+    if grid_kernels.applies(origins, occ.lo) and origins.dtype == torch.float32:
+        return grid_kernels.occupied_intervals(origins, directions, t_near, t_far, step0, n0,
+                                               u, occ, cfg.coarse_keep, cfg.fine_keep)
     k = torch.arange(n0, device=origins.device, dtype=origins.dtype)
     a = t_near[:, None] + k * step0[:, None]
     b = torch.minimum(a + step0[:, None], t_far[:, None])
@@ -89,8 +95,6 @@ def occupied_intervals(origins: torch.Tensor, directions: torch.Tensor, t_near: 
     coarse_full = valid.sum(1) > cfg.coarse_keep
     a, b, valid = _compact(a, b, valid, cfg.coarse_keep, t_far)
     resume = torch.where(coarse_full, b[:, -1], t_far)
-    splits = max(1, int(math.ceil(cfg.coarse_step_m / cfg.fine_step_m)))
-    u = torch.arange(splits, device=origins.device, dtype=origins.dtype) / splits
     width = (b - a)[..., None] / splits
     a1 = (a[..., None] + (b - a)[..., None] * u).flatten(1)
     b1 = a1 + width.expand(-1, -1, splits).flatten(1)
