@@ -283,3 +283,20 @@ def test_recorded_occupancy_is_what_visibility_treats_as_solid(trained_belief):
     occupied = belief.snapshot(np.array([-75.0, 0.0, 60.0, 0.0, -35.0]))["occupied_m"]
     assert len(occupied) > 0
     assert not belief.is_free(occupied).any()
+
+
+@pytest.mark.slow
+def test_belief_psnr_is_on_the_configured_pixels_or_off(trained_belief):
+    city, _, belief = trained_belief
+    kept = belief.psnr_pixels, belief.steps_per_phase
+    try:
+        belief.steps_per_phase = 0  # the PSNR only (and an occupancy refresh)
+        assert belief.psnr_pixels == 256  # the documented default
+        belief.psnr_pixels = 64
+        metrics = belief.update()
+        assert metrics["psnr_db"] == belief.nerf.psnr(belief.psnr_views, pixels=64)
+        belief.psnr_pixels = 0
+        off = belief.update()
+        assert np.isnan(off["psnr_db"]) and off["eval_s"] < metrics["eval_s"]
+    finally:
+        belief.psnr_pixels, belief.steps_per_phase = kept

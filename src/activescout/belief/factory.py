@@ -66,6 +66,7 @@ def nerf_belief(config: EpisodeConfig, city: CityMap,
                                        config.hfov_deg),
         detection_range_m=seen_range_m,
         visibility=config.visibility,
+        psnr_pixels=config.psnr_pixels,
     )
 
 

@@ -49,9 +49,11 @@ CLEARANCE_M = 5.0
 SEGMENT_CHUNK = 1 << 21  # samples per chunk of the occlusion march (memory bound)
 MAX_OCCUPIED_POINTS = 50_000  # per recorded snapshot of the occupancy grid
 CHECKPOINT = "nerf.pt"
-#: pixels per image of the PSNR after each phase: within ~0.2 dB of whole images on
-#: philly_cc at ~1/50 of the rendering (a whole 320 x 320 NeRF view costs seconds here)
-PSNR_PIXELS = 1024
+#: pixels per image of the PSNR after each phase (the 20 newest images, a seeded random
+#: subset of each; ``EpisodeConfig.psnr_pixels``). On philly_cc (cpu-fast, 60 images,
+#: three seeds of the subsets) the mean came out 18.57 dB at 256 pixels (spread 0.34 dB),
+#: 18.60 at 1024 (0.16) and 18.61 at 4096 (0.05), at a quarter of 1024's rendering
+PSNR_PIXELS = 256
 
 
 class NerfBelief(SceneBelief):
@@ -71,6 +73,7 @@ class NerfBelief(SceneBelief):
         snapshot_intrinsics: Intrinsics | None = None,
         detection_range_m: float = np.inf,
         visibility: str = DEFAULT_VISIBILITY,
+        psnr_pixels: int = PSNR_PIXELS,
     ) -> None:
         if visibility not in VISIBILITY_METHODS:
             raise ValueError(f"unknown visibility {visibility!r}; choose one of "
@@ -83,6 +86,7 @@ class NerfBelief(SceneBelief):
         self.scoring_intrinsics = scoring_intrinsics
         self.n_yaws = n_yaws
         self.psnr_views = psnr_views
+        self.psnr_pixels = int(psnr_pixels)  # 0: no PSNR (NaN in the metrics)
         self.snapshot_intrinsics = snapshot_intrinsics or scoring_intrinsics
         self.detection_range_m = detection_range_m
         self.cell_points_m = grid.points_at(scene.target_altitude_m)
@@ -101,7 +105,8 @@ class NerfBelief(SceneBelief):
                 "keeps every completed step"
             ) from exc
         train_s = time.perf_counter() - t0
-        psnr_db = self.nerf.psnr(self.psnr_views, pixels=PSNR_PIXELS)
+        psnr_db = (self.nerf.psnr(self.psnr_views, pixels=self.psnr_pixels)
+                   if self.psnr_pixels > 0 else float("nan"))
         return {
             "loss": float(stats.get("loss", np.nan)),
             "psnr_db": psnr_db,

@@ -124,6 +124,9 @@ class EpisodeConfig:
     precision: str = "auto"  # the NeRF MLP's: auto (per machine), fp32, bf16; nerf/precision.py
     scoring_px: int = 8  # of the ensemble renders that score candidates (bench_scene_scoring)
     nerf_render_px: int = 80  # resolution of the NeRF view recorded at each planning step
+    # pixels per image of the belief PSNR after each phase (a metric only: the 20 newest
+    # images, a seeded random subset of each; belief/nerf.py); 0: no PSNR
+    psnr_pixels: int = 256
     # recording
     record_images: bool = True
 
@@ -208,6 +211,7 @@ class EpisodeConfig:
         _require(self.leg_views >= 0, f"--leg-views must be >= 0, got {self.leg_views}")
         _require(self.visibility_px >= 0, f"--visibility-px must be >= 0, got {self.visibility_px}")
         _require(self.nerf_steps >= 0, f"--nerf-steps must be >= 0, got {self.nerf_steps}")
+        _require(self.psnr_pixels >= 0, f"psnr_pixels must be >= 0, got {self.psnr_pixels}")
         _require(
             self.pretrain_steps >= 0 and self.pretrain_nerf_steps >= 0,
             "--pretrain-steps and --pretrain-nerf-steps must be >= 0",
