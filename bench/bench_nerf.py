@@ -12,6 +12,7 @@
     python bench/bench_nerf.py --part occupancy --threads 1   # seen-space marking
     python bench/bench_nerf.py --part kernels --threads 1     # CPU kernels vs torch
     python bench/bench_nerf.py --part episode                 # a growing buffer vs the survey
+    python bench/bench_nerf.py --part step    # a planning step's other parts, old vs new
 
 Throughput: the same survey images, sampler, renderer, loss and MLP (2 x 128) for each
 encoding; the baseline is a pure-torch hash grid (a Python loop over 16 levels and 8
@@ -31,6 +32,10 @@ replaces (which other devices run), on one cpu-fast member's batch of a survey s
 Episode: the episode's NeRF (built as an episode builds it) trained phase by phase while
 its buffer grows to an episode's 1230 images, against the same config's throughput on
 the survey in the same run (the ratio; see episode_part).
+Step: a planning step's work besides training (marking the new images in the occupancy
+grid, the PSNR, scene scoring, visibility, the snapshot) through the torch paths and
+the PSNR on 1024 pixels against the default (the grid kernels, PSNR on 256), with a
+check that both give the same results (see step_part).
 Quality: phase 1 trains on the 30-image survey (camera at 150 m, a full yaw turn, pitch
 around -45 deg), phase 2 adds more views; after each phase (and at a few times inside
 it) the PSNR of the ensemble-mean colour on the 20 most recent images,
@@ -250,6 +255,110 @@ def episode_part(city, world, args) -> None:
           f"{ec.mean() / tc.mean():.2f}x CPU (against the best round: {e.mean() / t.min():.2f}x)")
 
 
+def step_part(city, world, args) -> None:
+    """One planning step's work besides training, through the torch paths (the baseline:
+    ``grid_kernels.enabled = False``, the PSNR on 1024 pixels per image) and the default
+    (the grid kernels, the PSNR on ``EpisodeConfig.psnr_pixels``), in the same run.
+
+    The episode's NeRF belief (``belief.factory.nerf_belief`` of a default nerf-mi
+    ``EpisodeConfig``: cpu-fast, the precision ``--precision`` resolves to) observes the
+    30-image survey and trains ``--episode-steps`` steps (default the profile's); it is
+    saved and loaded twice, so both paths start from the same state. Each then marks
+    the 30 images of three waypoint yaw turns in its occupancy grid (an episode's 30
+    control steps), trains ``--step-train`` steps (0 by default: the parts below stay on
+    the same model), and times the PSNR of the 20 newest images, the scene information
+    of 100 poses (10 candidates x 10 particles, their yaw turns, ``scoring_px``), the
+    visibility of those poses and the recorded snapshot. It checks that both paths give
+    the same grid, scene terms, visibility and snapshot, and the same PSNR on the same
+    pixels."""
+    import tempfile
+
+    from activescout.belief.factory import nerf_belief
+    from activescout.belief.nerf import PSNR_PIXELS
+    from activescout.episode.config import EpisodeConfig
+    from activescout.nerf import grid_kernels
+
+    config = EpisodeConfig(map=city.name, policy="nerf-mi", nerf_profile=args.profile,
+                           precision=args.precision, device=args.device, seed=args.seed)
+    survey_images = capture(world, survey(city, np.random.default_rng(args.seed)))
+    views = capture(world, waypoint_turns(city, np.random.default_rng(args.seed + 1), 30))
+    poses = waypoint_turns(city, np.random.default_rng(args.seed + 2), 100)
+    first = nerf_belief(config, city)
+    for rgb, depth, pose in survey_images:
+        first.observe(rgb, depth, pose)
+    steps = args.episode_steps or first.steps_per_phase
+    first.nerf.train(steps)
+    info = precision.cpu_info()
+    print(f"\n== one planning step besides training: {config.nerf_profile}, MLP "
+          f"{'bf16' if first.nerf.cfg.trainer.bf16 else 'fp32'}, torch threads "
+          f"{torch.get_num_threads()}; CPU {info['model']}, flags {' '.join(info['flags'])}; "
+          f"load average {os.getloadavg()[0]:.1f}; trained {steps} steps on the survey ==")
+    with tempfile.TemporaryDirectory() as tmp:
+        path = first.nerf.save(f"{tmp}/nerf.pt", images=True)
+        paths = {"torch paths, PSNR 1024 px (baseline)": (False, 1024),
+                 f"grid kernels, PSNR {PSNR_PIXELS} px (default)": (True, PSNR_PIXELS)}
+        results = {name: _step_parts(config, city, path, views, poses, kernels_on, pixels,
+                                     args.step_train)
+                   for name, (kernels_on, pixels) in paths.items()}
+        grid_kernels.enabled = True
+    (base_name, base), (name, ours) = results.items()
+    print(f"{'part':<22} {'baseline wall':>13} {'CPU':>8} {'default wall':>13} {'CPU':>8}"
+          f" {'CPU ratio':>9}")
+    for part in base["seconds"]:
+        (bw, bc), (ow, oc) = base["seconds"][part], ours["seconds"][part]
+        print(f"{part:<22} {bw:12.2f}s {bc:7.2f}s {ow:12.2f}s {oc:7.2f}s {bc / oc:8.1f}x")
+    totals = [np.sum([v[i] for v in r["seconds"].values()]) for r in (base, ours) for i in (0, 1)]
+    print(f"{'total':<22} {totals[0]:12.2f}s {totals[1]:7.2f}s {totals[2]:12.2f}s "
+          f"{totals[3]:7.2f}s {totals[1] / totals[3]:8.1f}x  (wall {totals[0] / totals[2]:.1f}x)")
+    same = {key: _same(base["out"][key], ours["out"][key]) for key in base["out"]}
+    print(f"baseline: {base_name}; default: {name}")
+    print("the same results: " + ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in same.items()))
+    print(f"PSNR of the 20 newest: {base['psnr_db']:.2f} dB on 1024 pixels each, "
+          f"{ours['psnr_db']:.2f} dB on {PSNR_PIXELS}")
+
+
+def _step_parts(config, city, path, views, poses, kernels_on: bool, psnr_pixels: int,
+                train_steps: int) -> dict:
+    """The timed parts of a planning step (wall, CPU seconds each) on the belief loaded
+    from ``path``, with the grid kernels on or off, and what they gave."""
+    from activescout.belief.factory import nerf_belief
+    from activescout.nerf import grid_kernels
+
+    grid_kernels.enabled = kernels_on
+    belief = nerf_belief(config, city)
+    belief.nerf = NerfEnsemble.load(path, city.name, device=config.device
+                                    if config.device != "auto" else "cpu")
+    seconds, out = {}, {}
+
+    def part(name, fn):
+        wall, cpu = time.perf_counter(), time.process_time()
+        result = fn()
+        seconds[name] = (time.perf_counter() - wall, time.process_time() - cpu)
+        return result
+
+    part("mark 30 images", lambda: [belief.observe(rgb, depth, pose)
+                                    for rgb, depth, pose in views])
+    out["seen and surface"] = (belief.nerf.occupancy.seen, belief.nerf.occupancy.surface)
+    if train_steps:
+        belief.nerf.train(train_steps)
+    psnr_db = part("PSNR", lambda: belief.nerf.psnr(20, pixels=psnr_pixels))
+    out["PSNR on 256 px"] = belief.nerf.psnr(20, pixels=256)  # the same pixels either way
+    out["scene terms"] = part("scene scoring", lambda: belief.scene_information(poses))
+    out["visibility"] = part("visibility", lambda: belief.visible_cells_turn(poses))
+    out["snapshot"] = part("snapshot", lambda: belief.snapshot(poses[0]))
+    return {"seconds": seconds, "out": out, "psnr_db": psnr_db}
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, tuple | list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, torch.Tensor):
+        return torch.equal(a, b)
+    return bool(np.array_equal(np.asarray(a), np.asarray(b)))
+
+
 def timed(train, steps: int) -> tuple[float, float]:
     """Wall and CPU seconds (this process, every thread) of ``train(steps)``."""
     wall, cpu = time.perf_counter(), time.process_time()
@@ -420,7 +529,7 @@ def quality(city, world, rng, args) -> None:
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--part", choices=["all", "throughput", "quality", "occupancy", "kernels",
-                                       "episode"],
+                                       "episode", "step"],
                     default="all")
     ap.add_argument("--map", default="philly_cc")
     ap.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
@@ -459,6 +568,9 @@ def main(argv: list[str] | None = None) -> None:
                     help="after each phase of the episode part also the PSNR of the 20 "
                          "newest images, on the belief's sampled pixels and whole (20 whole "
                          "320 px renders: many minutes a phase on 2 cores)")
+    ap.add_argument("--step-train", type=int, default=0,
+                    help="training steps of the step part between marking and the renders "
+                         "(0: the renders use the model trained on the survey)")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     threads = args.threads or len(os.sched_getaffinity(0))
@@ -488,6 +600,8 @@ def main(argv: list[str] | None = None) -> None:
         quality(city, world, rng, args)
     if args.part == "episode":
         episode_part(city, World(city, Intrinsics(320, 320, cfg.hfov_deg)), args)
+    if args.part == "step":
+        step_part(city, World(city, Intrinsics(320, 320, cfg.hfov_deg)), args)
 
 
 if __name__ == "__main__":
