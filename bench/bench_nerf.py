@@ -263,14 +263,14 @@ def step_part(city, world, args) -> None:
     The episode's NeRF belief (``belief.factory.nerf_belief`` of a default nerf-mi
     ``EpisodeConfig``: cpu-fast, the precision ``--precision`` resolves to) observes the
     30-image survey and trains ``--episode-steps`` steps (default the profile's); it is
-    saved and loaded twice, so both paths start from the same state. Each then marks
-    the 30 images of three waypoint yaw turns in its occupancy grid (an episode's 30
-    control steps), trains ``--step-train`` steps (0 by default: the parts below stay on
-    the same model), and times the PSNR of the 20 newest images, the scene information
-    of 100 poses (10 candidates x 10 particles, their yaw turns, ``scoring_px``), the
-    visibility of those poses and the recorded snapshot. It checks that both paths give
-    the same grid, scene terms, visibility and snapshot, and the same PSNR on the same
-    pixels."""
+    saved and loaded twice, so both paths start from the same state. Each path then
+    marks the 30 images of three waypoint yaw turns in its occupancy grid (an episode's
+    30 control steps; timed), trains ``--step-train`` steps (by default the profile's,
+    as the episode's update does; not timed: both paths train alike) and times the PSNR
+    of the 20 newest images, the scene information of 100 poses (10 candidates x 10
+    particles, their yaw turns, ``scoring_px``), the visibility of those poses and the
+    recorded snapshot. It checks that both paths give the same grid, scene terms,
+    visibility and snapshot, and the same PSNR on the same pixels."""
     import tempfile
 
     from activescout.belief.factory import nerf_belief
@@ -288,17 +288,19 @@ def step_part(city, world, args) -> None:
         first.observe(rgb, depth, pose)
     steps = args.episode_steps or first.steps_per_phase
     first.nerf.train(steps)
+    step_train = first.steps_per_phase if args.step_train is None else args.step_train
     info = precision.cpu_info()
     print(f"\n== one planning step besides training: {config.nerf_profile}, MLP "
           f"{'bf16' if first.nerf.cfg.trainer.bf16 else 'fp32'}, torch threads "
           f"{torch.get_num_threads()}; CPU {info['model']}, flags {' '.join(info['flags'])}; "
-          f"load average {os.getloadavg()[0]:.1f}; trained {steps} steps on the survey ==")
+          f"load average {os.getloadavg()[0]:.1f}; trained {steps} steps on the survey, "
+          f"{step_train} after marking the new images ==")
     with tempfile.TemporaryDirectory() as tmp:
         path = first.nerf.save(f"{tmp}/nerf.pt", images=True)
         paths = {"torch paths, PSNR 1024 px (baseline)": (False, 1024),
                  f"grid kernels, PSNR {PSNR_PIXELS} px (default)": (True, PSNR_PIXELS)}
         results = {name: _step_parts(config, city, path, views, poses, kernels_on, pixels,
-                                     args.step_train)
+                                     step_train)
                    for name, (kernels_on, pixels) in paths.items()}
         grid_kernels.enabled = True
     (base_name, base), (name, ours) = results.items()
@@ -568,9 +570,10 @@ def main(argv: list[str] | None = None) -> None:
                     help="after each phase of the episode part also the PSNR of the 20 "
                          "newest images, on the belief's sampled pixels and whole (20 whole "
                          "320 px renders: many minutes a phase on 2 cores)")
-    ap.add_argument("--step-train", type=int, default=0,
-                    help="training steps of the step part between marking and the renders "
-                         "(0: the renders use the model trained on the survey)")
+    ap.add_argument("--step-train", type=int, default=None,
+                    help="training steps of the step part between marking and the renders, "
+                         "as an episode trains there (default: the profile's steps per "
+                         "phase; 0: the model trained on the survey only)")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     threads = args.threads or len(os.sched_getaffinity(0))
