@@ -83,6 +83,7 @@ def test_occupancy_march_kernel_gives_the_torch_intervals(scene, monkeypatch, ke
         assert float((resume < far).float().mean()) > 0.3
 
 
+@pytest.mark.slow  # end to end (training, renders, PSNR); the fast loop keeps the kernels' tests
 def test_renders_and_psnr_are_the_torch_paths(scene, monkeypatch):
     _, poses, _ = scene
     nerf = _ensemble(scene, "tiny", True, monkeypatch)
