@@ -75,20 +75,22 @@ def runs_table(runs: list[Run], estimator: str = "mean",
     return pd.DataFrame(rows)
 
 
-def tracking_table(per_run: pd.DataFrame) -> pd.DataFrame:
-    """Table II: mean and std over seeds of each TE measure, per (map, method, targets).
-    A run with no complete step has no TE and counts as no seed."""
+def tracking_table(per_run: pd.DataFrame, by: list[str] | None = None) -> pd.DataFrame:
+    """Table II: mean and std over seeds of each TE measure, per (map, method, targets)
+    and value of each field in ``by`` (population std). A run with no complete step has
+    no TE and counts as no seed."""
+    keys = [*KEYS, *(by or [])]
     per_run = per_run[per_run["te_mean_m"].notna()] if "te_mean_m" in per_run else per_run
     if per_run.empty:
-        return pd.DataFrame(columns=[*KEYS, "estimator", "seeds"])
-    grouped = per_run.groupby(KEYS, sort=True)
+        return pd.DataFrame(columns=[*keys, "estimator", "seeds"])
+    grouped = per_run.groupby(keys, sort=True, dropna=False)
     out = grouped[MEASURES].agg(["mean", lambda v: float(np.std(v.to_numpy()))])
     out.columns = [m if stat == "mean" else f"{m[:-2]}_std_m" for m, stat in out.columns]
     out["seeds"] = grouped["seed"].nunique()
     out["seed_list"] = grouped["seed"].agg(lambda s: " ".join(str(v) for v in sorted(set(s))))
     out["estimator"] = grouped["estimator"].first() if "estimator" in per_run else "mean"
     out = out.reset_index()
-    return out[[*KEYS, "estimator", "seeds", *_measure_columns(), "seed_list"]]
+    return out[[*keys, "estimator", "seeds", *_measure_columns(), "seed_list"]]
 
 
 #: Fields that are the sweep's own axes (Table II's keys and the seeds), never "varied".
@@ -141,19 +143,10 @@ def with_varied_methods(per_run: pd.DataFrame, varied: list[str]) -> pd.DataFram
 
 def varied_table(per_run: pd.DataFrame, varied: list[str]) -> pd.DataFrame:
     """TE against the varied fields: one row per (map, method, target policy, value of
-    each varied field), TE mean as mean and std over the seeds (population std, as
-    :func:`tracking_table`), the seed count and list. Runs with no TE count as no seed."""
-    keys = [*KEYS, *varied]
-    per_run = per_run[per_run["te_mean_m"].notna()]
-    if per_run.empty:
-        return pd.DataFrame(columns=[*keys, "seeds", "te_mean_m", "te_mean_std_m"])
-    grouped = per_run.groupby(keys, sort=True, dropna=False)
-    out = grouped["te_mean_m"].agg(["mean", lambda v: float(np.std(v.to_numpy()))])
-    out.columns = ["te_mean_m", "te_mean_std_m"]
-    out["seeds"] = grouped["seed"].nunique()
-    out["seed_list"] = grouped["seed"].agg(lambda s: " ".join(str(v) for v in sorted(set(s))))
-    out = out.reset_index()
-    return out[[*keys, "seeds", "te_mean_m", "te_mean_std_m", "seed_list"]]
+    each varied field), TE mean as mean and std over the seeds (:func:`tracking_table`
+    by those fields), the seed count and list. Runs with no TE count as no seed."""
+    return tracking_table(per_run, by=varied).reindex(
+        columns=[*KEYS, *varied, "seeds", "te_mean_m", "te_mean_std_m", "seed_list"])
 
 
 def varied_markdown(table: pd.DataFrame, varied: list[str]) -> str:
