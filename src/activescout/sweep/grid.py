@@ -135,14 +135,20 @@ def parse_sets(pairs: list[str] | None) -> dict:
     """
     raw = {}
     for pair in pairs or []:
-        key, sep, text = pair.partition("=")
-        key = key.strip()
-        if not sep or not key or not text.strip():
-            raise UserError(f"--set {pair!r} is malformed; write --set key=value")
-        raw[key] = _toml_value(text.strip())
+        key, text = _key_and_text(pair, "--set", "key=value")
+        raw[key] = _toml_value(text)
     settings = check_fields(raw, where="--set")
     _refuse_axes(settings, "--set")
     return settings
+
+
+def _key_and_text(pair: str, flag: str, usage: str) -> tuple[str, str]:
+    """``"key = text"`` -> (key, text), both stripped; a pair without both is refused."""
+    key, sep, text = pair.partition("=")
+    key, text = key.strip(), text.strip()
+    if not sep or not key or not text:
+        raise UserError(f"{flag} {pair!r} is malformed; write {flag} {usage}")
+    return key, text
 
 
 def load_sweep_file(path: Path) -> dict:
@@ -178,10 +184,7 @@ def parse_vary(pairs: list[str] | None) -> dict:
     as a ``--set`` value is (TOML, else a bare word)."""
     raw = {}
     for pair in pairs or []:
-        key, sep, text = pair.partition("=")
-        key = key.strip()
-        if not sep or not key or not text.strip():
-            raise UserError(f"--vary {pair!r} is malformed; write --vary key=value1,value2")
+        key, text = _key_and_text(pair, "--vary", "key=value1,value2")
         items = [t.strip() for t in text.split(",")]
         if not all(items):
             raise UserError(f"--vary {pair!r} has an empty value; separate values by commas")
