@@ -29,7 +29,7 @@ import numpy as np
 
 from activescout.belief.base import SceneBelief
 from activescout.episode.config import EpisodeConfig
-from activescout.episode.scouts import survey_starts
+from activescout.episode.scouts import closest_pair_m, survey_starts
 from activescout.episode.survey import reference_survey_poses, survey_poses
 from activescout.maps import CityMap
 from activescout.planning.objectives import OBJECTIVES
@@ -280,11 +280,9 @@ class Episode:
         """The planner keeps the scouts' legs ``scout_separation_m`` apart at every
         control step (planning.planner.paths_apart); the simulator's hold outside a real
         building can still bring two closer, recorded as a warning (never with one scout)."""
-        if legs.shape[1] < 2 or not self.config.scout_separation_m:
+        if not self.config.scout_separation_m:
             return
-        gaps = np.linalg.norm(legs[:, :, None, :3] - legs[:, None, :, :3], axis=-1)
-        gaps[:, np.arange(legs.shape[1]), np.arange(legs.shape[1])] = np.inf
-        closest = float(gaps.min())
+        closest = closest_pair_m(legs)
         if closest < self.config.scout_separation_m:
             self.recorder.warn(self.state.step, f"two scouts pass {closest:.1f} m apart on "
                                f"this leg (under --scout-separation-m "

@@ -49,13 +49,23 @@ def survey_starts(scene, free_space, n_scouts: int, separation_m: float) -> np.n
             raise UserError(f"--scouts {n_scouts}: scout {k} finds no free survey start "
                             f"({exc}); use fewer scouts") from exc
     starts = np.array(starts)
-    if n_scouts > 1:
-        gaps = np.linalg.norm(starts[:, None] - starts[None], axis=-1)
-        gaps[np.diag_indices(n_scouts)] = np.inf
-        if gaps.min() < separation_m:
-            raise UserError(
-                f"--scouts {n_scouts}: only survey starts {gaps.min():.0f} m apart fit on "
-                f"a {radius_m:.0f} m circle in free space, under --scout-separation-m "
-                f"{separation_m:g}; use fewer scouts or a smaller separation")
+    closest_m = closest_pair_m(starts)
+    if closest_m < separation_m:
+        raise UserError(
+            f"--scouts {n_scouts}: only survey starts {closest_m:.0f} m apart fit on "
+            f"a {radius_m:.0f} m circle in free space, under --scout-separation-m "
+            f"{separation_m:g}; use fewer scouts or a smaller separation")
     return starts
+
+
+def closest_pair_m(positions_m: np.ndarray) -> float:
+    """The least distance between two of the K scouts at positions (..., K, >=3), over
+    every leading index (e.g. the control steps of a leg); inf with one scout."""
+    positions_m = np.asarray(positions_m, dtype=float)[..., :3]
+    n_scouts = positions_m.shape[-2]
+    if n_scouts < 2:
+        return float("inf")
+    gaps = np.linalg.norm(positions_m[..., :, None, :] - positions_m[..., None, :, :], axis=-1)
+    gaps[..., np.arange(n_scouts), np.arange(n_scouts)] = np.inf
+    return float(gaps.min())
 
