@@ -33,7 +33,8 @@ from activescout.tracking import (
 
 #: Scout policies: ``BELIEF-OBJECTIVE``, the belief it plans with (gt: the known map,
 #: nerf: the online NeRF) and its objective (planning.objectives.OBJECTIVES).
-SCOUT_POLICIES = ("gt-mi", "gt-map", "gt-var", "gt-random", "nerf-mi", "nerf-map", "nerf-var")
+SCOUT_POLICIES = ("gt-mi", "gt-map", "gt-var", "gt-err", "gt-random", "nerf-mi", "nerf-map",
+                  "nerf-var", "nerf-err")
 #: Scores of the mi / map objectives: ``exact`` (ours) or ``reference`` (the reference
 #: code's, planning.objectives: reference-mi / reference-map).
 OBJECTIVE_SCORES = ("exact", "reference")

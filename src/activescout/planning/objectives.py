@@ -253,6 +253,49 @@ def joint_variance_gain(weights: np.ndarray, visibility: np.ndarray, chosen: np.
     return np.maximum(after.sum(axis=1) - before[:, None], 0.0).T
 
 
+def expected_error_reduction(weights: np.ndarray, visibility: np.ndarray,
+                             detect_prob: float, false_alarm_prob: float,
+                             cells_xy_m: np.ndarray,
+                             chosen: np.ndarray | None = None) -> np.ndarray:
+    """(C, F) m: the expected reduction of each filter's tracking error, the mean distance
+    ``sum_n w_n |x_n - mu|`` between its target and its posterior mean ``mu``, by the
+    outcomes of the views ``chosen`` (m, N; none by default) and candidate c (visibility
+    (C, N)), minus that by the chosen views alone.
+
+    The one-step Bayes risk of Table II's own figure: unlike the variance (m^2) it counts
+    every filter's error in metres, so a filter lost across the city does not drown the
+    others (docs/design.md, "Expected error reduction"). Exact over the 2^(m+1) outcomes;
+    it can be slightly negative, since the posterior mean does not minimise the mean
+    distance.
+    """
+    weights, visibility = _check(weights, visibility)
+    _check_prob(detect_prob, "detect_prob")
+    _check_prob(false_alarm_prob, "false_alarm_prob")
+    cells_xy_m = np.asarray(cells_xy_m, dtype=np.float64)
+    chosen = np.zeros((0, weights.shape[1])) if chosen is None else np.atleast_2d(chosen)
+    base = weights[:, None, :] * outcome_likelihoods(
+        false_alarm_prob + (detect_prob - false_alarm_prob) * chosen)[None]  # (F, M, N)
+    before = _mean_distance(base, cells_xy_m).sum(axis=1)  # (F,)
+    out = np.empty((len(visibility), len(weights)))
+    for i in range(0, len(visibility), _ROWS):
+        q = false_alarm_prob + (detect_prob - false_alarm_prob) * visibility[i : i + _ROWS]
+        split = base[:, :, None, None, :] * np.stack([q, 1.0 - q], axis=1)  # (F, M, R, 2, N)
+        out[i : i + _ROWS] = (before[:, None]
+                              - _mean_distance(split, cells_xy_m).sum(axis=(1, 3))).T
+    return out
+
+
+def _mean_distance(masses: np.ndarray, cells_xy_m: np.ndarray) -> np.ndarray:
+    """``sum_n m_n |x_n - mean|`` of unnormalised masses (..., N) about their own mean
+    (0 where they hold no mass)."""
+    total = masses.sum(axis=-1, keepdims=True)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mean_xy = np.where(total > 1e-300, (masses @ cells_xy_m) / total, 0.0)  # (..., 2)
+    dx = cells_xy_m[:, 0] - mean_xy[..., :1]
+    dy = cells_xy_m[:, 1] - mean_xy[..., 1:]
+    return (masses * np.sqrt(dx * dx + dy * dy)).sum(axis=-1)
+
+
 def _spread_of_means(s: np.ndarray, p: np.ndarray, mean_xy: np.ndarray) -> np.ndarray:
     """``|S - P mu|^2 / P`` per outcome (0 where the outcome has no probability)."""
     squared = ((s - p[..., None] * mean_xy) ** 2).sum(axis=-1)
@@ -356,9 +399,21 @@ class VarianceReduction(Objective):
                                    false_alarm_prob, _centres(cells_xy_m))
 
 
+class ErrorReduction(Objective):
+    def detection_terms(self, weights, visibility, detect_prob, false_alarm_prob, rng,
+                        cells_xy_m=None):
+        return expected_error_reduction(weights, visibility, detect_prob, false_alarm_prob,
+                                        _centres(cells_xy_m))
+
+    def joint_gain(self, weights, visibility, chosen, detect_prob, false_alarm_prob, rng,
+                   cells_xy_m=None):
+        return expected_error_reduction(weights, visibility, detect_prob, false_alarm_prob,
+                                        _centres(cells_xy_m), chosen=chosen)
+
+
 def _centres(cells_xy_m: np.ndarray | None) -> np.ndarray:
     if cells_xy_m is None:
-        raise ValueError("the var objective needs the cell centres (cells_xy_m)")
+        raise ValueError("the var and err objectives need the cell centres (cells_xy_m)")
     return cells_xy_m
 
 
@@ -390,6 +445,7 @@ OBJECTIVES: dict[str, Objective] = {
         MutualInformation("mi", "proportional", scene_terms=True),
         ExpectedDetections("map", "argmax", scene_terms=False),
         VarianceReduction("var", "argmax", scene_terms=False),
+        ErrorReduction("err", "argmax", scene_terms=False),
         NoScore("random", "argmax", scene_terms=False, needs_visibility=False),
         ReferenceInformation("reference-mi", "reference-softmax", scene_terms=True),
         ReferenceMap("reference-map", "argmax", scene_terms=False),
