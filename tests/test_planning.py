@@ -12,6 +12,7 @@ from activescout.planning import (
     choose,
     detection_information,
     expected_detections,
+    expected_error_reduction,
     expected_variance_reduction,
     free_path,
     plan_trajectory,
@@ -121,6 +122,46 @@ def test_variance_reduction_prefers_the_view_that_splits_distant_mass():
     assert gain[0] == pytest.approx(prior - 0.5 * (2 * 0.9 * 0.1 * 10.0**2 / 1.0), rel=1e-9)
     assert gain[1] < 0.05 * gain[0]
     np.testing.assert_allclose(gain[2:], 0.0, atol=1e-9)
+
+
+def brute_force_error_reduction(w, v, xy, p_d, p_f):
+    """Prior mean distance to the posterior mean minus its expectation over the two
+    outcomes, cell by cell."""
+    def mean_distance(u):
+        u = u / u.sum()
+        mean = sum(u[n] * xy[n] for n in range(len(u)))
+        return sum(u[n] * np.hypot(*(xy[n] - mean)) for n in range(len(u)))
+
+    q = p_d * v + p_f * (1 - v)
+    p_y1 = float(np.sum(w * q))
+    return mean_distance(w) - p_y1 * mean_distance(w * q) - (1 - p_y1) * mean_distance(w * (1 - q))
+
+
+def test_error_reduction_matches_brute_force():
+    rng = np.random.default_rng(2)
+    weights = rng.random((3, 12)) ** 3
+    weights /= weights.sum(1, keepdims=True)
+    vis = rng.random((11, 12))  # more candidates than one block
+    vis[0] = vis[0] > 0.5
+    xy = rng.normal(size=(12, 2)) * 100.0
+    got = expected_error_reduction(weights, vis, 0.95, 1e-3, xy)
+    want = [[brute_force_error_reduction(w, v, xy, 0.95, 1e-3) for w in weights] for v in vis]
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
+
+
+def test_error_reduction_counts_metres_not_squares():
+    """Two filters, one split 1000 m apart, one 100 m apart: the view that settles the
+    wide one gains 10x the metres (the variance would say 100x)."""
+    xy = np.array([[0.0, 0.0], [1000.0, 0.0], [0.0, 500.0], [100.0, 500.0]])
+    w = np.array([[0.5, 0.5, 0.0, 0.0], [0.0, 0.0, 0.5, 0.5]])
+    views = np.eye(4)[[0, 2]]
+    gain = expected_error_reduction(w, views, 1.0, 0.0, xy)
+    np.testing.assert_allclose(gain, [[500.0, 0.0], [0.0, 50.0]], atol=1e-9)
+    var = expected_variance_reduction(w, views, 1.0, 0.0, xy)
+    assert var[0, 0] / var[1, 1] == pytest.approx(100.0)
+    # a view of nothing or of everything changes no error
+    np.testing.assert_allclose(expected_error_reduction(w, np.array([[0.0] * 4, [1.0] * 4]),
+                                                        1.0, 0.0, xy), 0.0, atol=1e-9)
 
 
 # --- choice -------------------------------------------------------------------------------------

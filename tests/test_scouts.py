@@ -17,6 +17,7 @@ from activescout.errors import UserError
 from activescout.planning.objectives import (
     OBJECTIVES,
     detection_information,
+    expected_error_reduction,
     expected_variance_reduction,
     joint_information_gain,
     joint_variance_gain,
@@ -136,6 +137,29 @@ def test_joint_gains_are_the_chain_rule_of_the_brute_force_joint_objective():
                                info_3 - info_2, rtol=1e-9)
     np.testing.assert_allclose(joint_variance_gain(weights, v[2:], v[:2], PD, PF, xy)[0],
                                var_3 - var_2, rtol=1e-7)
+
+
+def test_joint_error_gain_is_the_chain_rule_of_the_brute_force_joint_error():
+    weights, visibility, xy = _problem(seed=4, c=3)
+    q = _q(visibility)
+
+    def joint_error(qs):  # expected distance to the posterior mean over every outcome
+        total = np.zeros(len(weights))
+        for f, w in enumerate(weights):
+            for outcome in np.ndindex(*(2,) * len(qs)):
+                mass = w * np.prod([q if z else 1 - q for q, z in zip(qs, outcome, strict=True)],
+                                   axis=0)
+                mean = mass @ xy / mass.sum()
+                total[f] += mass @ np.linalg.norm(xy - mean, axis=1)
+        return total
+
+    gain = OBJECTIVES["err"].gain(weights, visibility[2:], visibility[:2], PD, PF, None,
+                                  cells_xy_m=xy)[0]
+    np.testing.assert_allclose(gain, joint_error(q[:2]) - joint_error(q), rtol=1e-9)
+    none = np.zeros((0, weights.shape[1]))
+    np.testing.assert_allclose(
+        OBJECTIVES["err"].gain(weights, visibility, none, PD, PF, None, cells_xy_m=xy),
+        expected_error_reduction(weights, visibility, PD, PF, xy))
 
 
 def test_information_of_views_is_submodular_and_a_second_look_elsewhere_pays_more():

@@ -215,3 +215,41 @@ def city_graph_line():
     import scipy.sparse as sp
 
     return sp.csr_matrix(sp.diags([1.0, 1.0, 1.0], 1, shape=(4, 4)) + sp.diags([1.0] * 3, -1))
+
+
+def test_active_transition_is_the_policys_own_move(city):
+    """The transition a tracker that knows the rule predicts with: each row sums to 1,
+    puts mass only where the policy's walk can end, and its mean end cell is where 400
+    targets started in the same cell end: to half a cell for goals within reach; for a
+    walk cut at 20 edges around a building to 5 cells (the straight-line cut stands
+    where the shortest path does not go)."""
+    grid = city.grid
+    seen = ~north_east_unseen(grid)
+    rng = np.random.default_rng(3)
+    policy = make_target_policy("active")
+    policy.reset(rng, city, 6)
+    transition = policy.transition(seen)
+    np.testing.assert_allclose(np.asarray(transition.sum(axis=1)).ravel(), 1.0)
+    unseen = np.flatnonzero(~seen & policy.walkable)
+    near = unseen[np.argmin(np.linalg.norm(grid.centres_m[unseen] - [160.0, 160.0], axis=1))]
+    walkable = np.flatnonzero(policy.walkable)
+    far = walkable[np.argmin(np.linalg.norm(grid.centres_m[walkable] - [-150.0, -150.0], axis=1))]
+    cell_m = max(grid.cell_size_m)
+    for start, tolerance_m in ((near, 0.5 * cell_m), (far, 5.0 * cell_m)):
+        cells = np.full(400, start)
+        policy.plan(cells, seen, rng)
+        for _ in range(30):
+            cells = policy.step(cells, seen, rng)
+        row = transition[start].toarray().ravel()
+        if start == near:  # uncut: every end is one of the 20 unseen goals
+            assert set(np.flatnonzero(row)) >= set(cells) and not seen[np.flatnonzero(row)].any()
+        else:  # cut after 20 edges: 20 grid steps from the start at most
+            r0, c0 = divmod(start, grid.nx)
+            r, c = np.divmod(np.flatnonzero(row), grid.nx)
+            assert np.maximum(abs(r - r0), abs(c - c0)).max() <= 20
+        predicted_m = row @ grid.centres_m
+        walked_m = grid.centres_m[cells].mean(axis=0)
+        print(f"start {start}: predicted mean {predicted_m.round(1)}, walked {walked_m.round(1)} m")
+        assert np.linalg.norm(predicted_m - walked_m) < tolerance_m
+    everything_seen = policy.transition(np.ones(grid.n_cells, bool))
+    np.testing.assert_array_equal(everything_seen.toarray(), np.eye(grid.n_cells))  # all stay

@@ -97,6 +97,10 @@ class EpisodeConfig:
     # planning step, the active targets' measured displacement (46-64 m rms on the bundled
     # cities; docs/design.md, "Motion rate"); every step (the paper's) is ~3x that.
     predict_every: int = 10
+    # the filters also take the active targets' own move at each planning step (they
+    # know the targets hide among the nearest cells the scout has not seen;
+    # targets.ActiveHiding.transition), on top of the kernel's steps
+    hiding_model: bool = False
     # planning
     candidates: int = 10
     particles: int = 10
@@ -207,6 +211,9 @@ class EpisodeConfig:
         )
         _require(self.scout_separation_m >= 0,
                  f"--scout-separation-m must be >= 0, got {self.scout_separation_m}")
+        _require(not self.hiding_model or self.target_policy == "active",
+                 "--hiding-model is the active targets' rule; use it with --target-policy "
+                 "active")
         _require(self.scouts == 1 or not self.pretrain_steps,
                  "--pretrain-steps flies one scout; use it with --scouts 1")
         _require(self.leg_views >= 0, f"--leg-views must be >= 0, got {self.leg_views}")

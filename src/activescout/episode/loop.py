@@ -136,6 +136,8 @@ class Episode:
 
     def _targets_plan(self) -> None:
         self.targets.plan(self.state.target_cells, self.seen.mask, self.rng)
+        if self.config.hiding_model:  # the filters know the targets' rule
+            self.tracker.move(self.targets.transition(self.seen.mask))
 
     def _control_step(self, poses: np.ndarray) -> None:
         """One control step of the scouts at ``poses`` (K, 5)."""

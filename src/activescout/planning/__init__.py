@@ -8,6 +8,7 @@ from activescout.planning.objectives import (
     binary_entropy,
     detection_information,
     expected_detections,
+    expected_error_reduction,
     expected_variance_reduction,
 )
 from activescout.planning.trajectory import Trajectory, free_path, plan_trajectory, segments_free
@@ -22,6 +23,7 @@ __all__ = [
     "choose",
     "detection_information",
     "expected_detections",
+    "expected_error_reduction",
     "expected_variance_reduction",
     "free_path",
     "plan_trajectory",

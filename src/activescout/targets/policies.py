@@ -21,7 +21,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
+from scipy import ndimage
 from scipy.sparse import csgraph
+from scipy.spatial import cKDTree
 
 if TYPE_CHECKING:  # for annotations only: maps.city imports trimesh
     from activescout.maps.city import CityMap
@@ -173,9 +175,55 @@ class ActiveHiding(TargetPolicy):
     def reset(self, rng, city, n_targets):
         cells = super().reset(rng, city, n_targets)
         self.centres_m = city.grid.centres_m
+        self.grid_shape = city.grid.shape
         self.goals = cells.copy()
         self.paths: list[list[int]] = [[] for _ in range(n_targets)]
         return cells
+
+    def transition(self, seen: np.ndarray) -> sp.csr_matrix:
+        """(N, N) sparse: the probability that a target in cell s stands in cell d at the
+        end of the planning step that :meth:`plan` starts with this ``seen``, the policy's
+        own move for a tracker that knows it (``hiding_model``; docs/design.md, "Target
+        belief"). Its goal is uniform over the ``k_nearest`` unseen walkable cells nearest
+        to s; a goal more than ``max_edges`` cells away (in the 8-connected grid's steps,
+        the length of the shortest path over open ground) is cut there on the straight
+        line, snapped to the nearest walkable cell. A path around a building is longer, so
+        a cut move stands a little too far along. Cells off the walkable component stay."""
+        seen = self._check_seen(seen)
+        unseen = np.flatnonzero(self.walkable & ~seen)
+        if not len(unseen):
+            return sp.identity(self.n_cells, format="csr")
+        sources = np.flatnonzero(self.walkable)
+        k = min(self.k_nearest, len(unseen))
+        _, nearest = cKDTree(self.centres_m[unseen]).query(self.centres_m[sources], k=k)
+        goals = unseen[np.reshape(nearest, (len(sources), k))]
+        ends = self._cut(np.repeat(sources, k), goals.ravel())
+        stay = np.flatnonzero(~self.walkable)
+        rows = np.concatenate([np.repeat(sources, k), stay])
+        cols = np.concatenate([ends, stay])
+        probs = np.concatenate([np.full(len(ends), 1.0 / k), np.ones(len(stay))])
+        return sp.csr_matrix((probs, (rows, cols)), shape=(self.n_cells, self.n_cells))
+
+    def _cut(self, sources: np.ndarray, goals: np.ndarray) -> np.ndarray:
+        """The cell where a walk from each source towards its goal stands after at most
+        ``max_edges`` steps of the 8-connected grid."""
+        nx = self.grid_shape[1]
+        (r0, c0), (r1, c1) = np.divmod(sources, nx), np.divmod(goals, nx)
+        steps = np.maximum(np.abs(r1 - r0), np.abs(c1 - c0))
+        frac = np.minimum(1.0, self.max_edges / np.maximum(steps, 1))
+        cells = (np.rint(r0 + frac * (r1 - r0)).astype(int) * nx
+                 + np.rint(c0 + frac * (c1 - c0)).astype(int))
+        return np.where(steps <= self.max_edges, goals, self._nearest_walkable[cells])
+
+    @property
+    def _nearest_walkable(self) -> np.ndarray:
+        """(N,) the walkable cell nearest to every cell (itself if walkable)."""
+        if getattr(self, "_nearest_cache", None) is None:
+            rows, cols = ndimage.distance_transform_edt(
+                ~self.walkable.reshape(self.grid_shape), return_distances=False,
+                return_indices=True)
+            self._nearest_cache = (rows * self.grid_shape[1] + cols).ravel()
+        return self._nearest_cache
 
     def _plan(self, cells, seen, rng):
         unseen = np.flatnonzero(self.walkable & ~seen)

@@ -176,6 +176,17 @@ class GridBayesFilter:
         self._weights = self._moved(self._weights)
         self._normalise(no_mass=np.broadcast_to(self._uniform, self._weights.shape))
 
+    def move(self, transition) -> None:
+        """Motion update of every filter by a given (N, N) transition matrix, dense or
+        scipy sparse, rows the source cells: ``w' = w T``."""
+        if transition.shape != (self.grid.n_cells, self.grid.n_cells):
+            raise ValueError(f"transition must be ({self.grid.n_cells}, {self.grid.n_cells}), "
+                             f"got {transition.shape}")
+        if self.n_filters == 0:
+            return
+        self._weights = np.asarray((transition.T @ self._weights.T).T)
+        self._normalise(no_mass=np.broadcast_to(self._uniform, self._weights.shape))
+
     def predicted(self, steps: int) -> np.ndarray:
         """(F, N) the weights after ``steps`` motion updates with nothing seen, leaving
         the filters as they are (what the planner scores a view made later against)."""

@@ -75,6 +75,10 @@ class MultiTargetTracker:
         rows = {self._row_of[int(t)]: np.asarray(z, float) for t, z in detections.items()}
         self.bank.update(visibility, rows, rng)
 
+    def move(self, transition) -> None:
+        """Motion update of every filter by the targets' own (N, N) transition."""
+        self.bank.move(transition)
+
     def estimates(self, target_ids, estimator: str = DEFAULT_ESTIMATOR) -> np.ndarray:
         """(m, 2) estimated positions (metres) of the given target ids: the ``estimator``
         (``mean`` or ``top500``) of a found target's filter, else of the spare (the best
