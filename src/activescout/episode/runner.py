@@ -58,7 +58,7 @@ def run_episode(
         from activescout.report.live import RerunLiveSink  # rerun: on use only
 
         sink = RerunLiveSink(city, config.camera_intrinsics, address=live_address,
-                             recording_id=run_dir.name)
+                             recording_id=run_dir.name, n_scouts=config.scouts)
         recorder = TeeRecorder(recorder, sink)
     pre = config.pretrain_config
     offset = pre.total_steps if pre else 0

@@ -142,7 +142,7 @@ class EpisodeLog:
         scout camera's calibration."""
         stamp = _stamp(step)
         own_camera = prefix == topics.SCOUT_CAMERA
-        frame = CAMERA if own_camera else prefix.strip("/").replace("/", "_")
+        frame = image_frame(prefix)
         self.write(
             f"{prefix}/rgb",
             CompressedImage(timestamp=stamp, frame_id=frame, data=_png(rgb), format="png"),
@@ -237,6 +237,13 @@ class EpisodeLog:
             R=np.eye(3).ravel().tolist(),
             P=p.ravel().tolist(),
         )
+
+
+def image_frame(prefix: str) -> str:
+    """The frame of the images under ``prefix``: ``camera`` for the scout's own camera
+    (the frame of its calibration and ``/tf``), else the prefix as one name
+    (``/scout_1/camera`` -> ``scout_1_camera``, ``/nerf`` -> ``nerf``)."""
+    return CAMERA if prefix == topics.SCOUT_CAMERA else prefix.strip("/").replace("/", "_")
 
 
 def _stamp(step: int) -> Timestamp:

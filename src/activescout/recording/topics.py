@@ -38,6 +38,12 @@ def extra_scout(k: int, name: str) -> str:
     return f"/scout_{k}/{name}"
 
 
+def scout_camera(k: int) -> str:
+    """The camera prefix of scout ``k``: :data:`SCOUT_CAMERA` for scout 0, else
+    ``/scout_k/camera`` (its ``/rgb`` and ``/depth``)."""
+    return SCOUT_CAMERA if k == 0 else extra_scout(k, "camera")
+
+
 #: Of every extra scout: its pose (PoseInFrame) and camera images (when the run records
 #: images; no calibration or frame of its own: ``/tf`` is scout 0's) every control step,
 #: its goal and trajectory (point clouds) every planning step.

@@ -4,12 +4,13 @@ It is a :class:`activescout.recording.sink.Recorder`, as the run folder's record
 and logs under the entity paths and frames that the MCAP importer gives a recorded run
 (the topics of :mod:`activescout.recording.topics`: ``/scout/camera/rgb`` in frame
 ``camera_image_plane``, ``/tf`` world -> camera, ``/targets/true``, ...; with several
-scouts every scout's position and heading, ``/scout/pose`` and ``/scout_k/pose``, and its
+scouts every scout's position and heading, ``/scout/pose`` and ``/scout_k/pose``, its
 goal and planned path, ``/planner/...`` and ``/scout_k/{goal,trajectory}``, each scout in
-its own colour; the camera frustum and images are scout 0's), plus the
-``/metrics`` scalars of ``activescout view``, so one blueprint (``rerun_view.blueprint``)
-lays out both. :class:`activescout.recording.sink.TeeRecorder` puts it next to the
-episode's own recorder::
+its own colour, and its camera images, ``/scout_k/camera/{rgb,depth}`` in frame
+``scout_k_camera_image_plane``; the camera frustum is scout 0's, as in the MCAP), plus
+the ``/metrics`` scalars of ``activescout view``, so one blueprint
+(``rerun_view.blueprint``) lays out both. :class:`activescout.recording.sink.TeeRecorder`
+puts it next to the episode's own recorder::
 
     recorder = TeeRecorder(recorder, RerunLiveSink(city, intrinsics, address=...))
 
@@ -23,7 +24,7 @@ import numpy as np
 
 from activescout.camera import Intrinsics, pose_to_matrix
 from activescout.recording import topics
-from activescout.recording.mcap_log import GL_TO_OPTICAL, STEP_NS
+from activescout.recording.mcap_log import GL_TO_OPTICAL, STEP_NS, image_frame
 from activescout.recording.sink import ControlStep
 from activescout.report.plots import scout_color, target_color
 from activescout.report.rerun_view import (
@@ -35,12 +36,21 @@ from activescout.report.rerun_view import (
 )
 
 FILTER_FLOOR = 1e-3  # filter cells below this fraction of their peak are not shown
-IMAGE_PLANE = "camera_image_plane"
+
+
+def image_plane(prefix: str) -> str:
+    """The frame Rerun's MCAP importer gives the images under ``prefix``: the frame of
+    the MCAP's images plus ``_image_plane`` (``camera_image_plane``)."""
+    return f"{image_frame(prefix)}_image_plane"
+
+
+IMAGE_PLANE = image_plane(topics.SCOUT_CAMERA)
 
 
 class RerunLiveSink:
     """Streams each step to a viewer: spawned (default) or at ``address``
-    (``rerun+http://HOST:PORT/proxy``, e.g. a viewer started with ``rerun``)."""
+    (``rerun+http://HOST:PORT/proxy``, e.g. a viewer started with ``rerun``); the layout
+    has an image view for each camera of ``n_scouts`` scouts."""
 
     def __init__(
         self,
@@ -50,6 +60,7 @@ class RerunLiveSink:
         recording_id: str | None = None,
         spawn: bool = True,
         stream=None,
+        n_scouts: int = 1,
     ) -> None:
         import rerun as rr
 
@@ -58,7 +69,7 @@ class RerunLiveSink:
         self.target_altitude_m = city.scene.target_altitude_m
         self.intrinsics = intrinsics
         self.rec = stream or rr.RecordingStream(APP_ID, recording_id=recording_id)
-        layout = blueprint([topics.CAMERA_RGB, topics.CAMERA_DEPTH])
+        layout = blueprint(image_topics(n_scouts))
         if stream is None:
             if address:
                 self.rec.connect_grpc(address, default_blueprint=layout)
@@ -103,10 +114,10 @@ class RerunLiveSink:
             ),
         )
         self._scout_poses(record)
-        if record.rgb is not None:
-            plane = rr.CoordinateFrame(IMAGE_PLANE)
-            rec.log(topics.CAMERA_RGB, rr.Image(record.rgb), plane)
-            rec.log(topics.CAMERA_DEPTH, rr.DepthImage(record.depth_m, meter=1.0), plane)
+        images = [(record.rgb, record.depth_m), *record.scout_images]
+        for k, (rgb, depth_m) in enumerate(images):
+            if rgb is not None:
+                self._camera_images(topics.scout_camera(k), rgb, depth_m)
         ids = np.arange(len(record.true_m))
         colors = [target_color(int(i)) for i in ids]
         world = rr.CoordinateFrame("world")
@@ -193,6 +204,13 @@ class RerunLiveSink:
                                                          vectors=20.0 * direction[None],
                                                          colors=color), world)
 
+    def _camera_images(self, prefix: str, rgb: np.ndarray, depth_m: np.ndarray) -> None:
+        """RGB and depth under ``prefix`` in the frame the MCAP importer gives them."""
+        rr = self.rr
+        plane = rr.CoordinateFrame(image_plane(prefix))
+        self.rec.log(f"{prefix}/rgb", rr.Image(rgb), plane)
+        self.rec.log(f"{prefix}/depth", rr.DepthImage(depth_m, meter=1.0), plane)
+
     def belief_snapshot(self, step: int, pose: np.ndarray, snapshot: dict) -> None:
         """The belief's view (the NeRF's render, its solid voxels) is in the recording
         only: the live view shows what the scout sees."""
@@ -208,6 +226,13 @@ class RerunLiveSink:
         seconds = step * STEP_NS / 1e9
         for name in TIMELINES:
             self.rec.set_time(name, duration=seconds)
+
+
+def image_topics(n_scouts: int) -> list[str]:
+    """The image entities of ``n_scouts`` scouts, as ``activescout view`` finds them in
+    the MCAP: every scout's ``camera/rgb`` and ``camera/depth``."""
+    return [f"{topics.scout_camera(k)}/{name}" for k in range(n_scouts)
+            for name in ("rgb", "depth")]
 
 
 def _rgb(color) -> tuple[int, int, int]:
