@@ -72,6 +72,28 @@ def test_more_scouts_than_separated_starts_is_refused_without_a_run_folder(
     assert not (tmp_path / "run").exists()
 
 
+def test_the_runner_hands_the_survey_starts_it_checked_to_the_episode(
+        monkeypatch, tmp_path, small_city, tiny_config):
+    """One survey_starts per run: the runner's check before the folder is what the
+    episode flies (its run stubbed: only the starts it was given matter here)."""
+    from activescout.episode import loop, runner, scouts
+
+    calls, flown = [], []
+
+    def counted(*args):
+        calls.append(args)
+        return scouts.survey_starts(*args)
+
+    monkeypatch.setattr(runner, "survey_starts", counted)
+    monkeypatch.setattr(loop, "survey_starts", counted)
+    monkeypatch.setattr(loop.Episode, "run", lambda episode: flown.append(episode.starts_m))
+    config = tiny_config.override(scouts=3)
+    run_episode(config, tmp_path / "run", city=small_city)
+    assert len(calls) == 1
+    expected = scouts.survey_starts(small_city.scene, small_city, 3, config.scout_separation_m)
+    np.testing.assert_array_equal(flown[0], expected)
+
+
 def test_survey_starts_are_free_distinct_and_one_scout_starts_at_the_scene_start(small_city):
     scene = small_city.scene
     one = survey_starts(scene, small_city, 1, 30.0)

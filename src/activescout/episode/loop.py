@@ -67,6 +67,7 @@ class Episode:
         belief: SceneBelief,
         recorder: Recorder,
         progress: ProgressFn | None = None,
+        starts_m: np.ndarray | None = None,
     ) -> None:
         self.config = config
         self.world = world
@@ -104,15 +105,18 @@ class Episode:
         self._needs_images = self.belief.needs_images or recorder.record_images
         self.progress = progress
         self.state = EpisodeState()
+        #: (K, 3) the scouts' survey starts: ``starts_m`` (the runner's, checked before it
+        #: made the run folder) or those of the config (episode.scouts.survey_starts)
+        self.starts_m = starts_m if starts_m is not None else survey_starts(
+            city.scene, world, config.scouts, config.scout_separation_m)
 
     # -- the loop ---------------------------------------------------------------------
     def run(self) -> np.ndarray:
         """Run to the end; returns the (steps, targets) tracking-error table."""
         cfg = self.config
         self.state.target_cells = self.targets.reset(self.rng, self.city, cfg.targets)
-        starts = survey_starts(self.city.scene, self.world, cfg.scouts, cfg.scout_separation_m)
         self._targets_plan()
-        surveys = np.stack([self._survey(start) for start in starts], axis=1)  # (S, K, 5)
+        surveys = np.stack([self._survey(start) for start in self.starts_m], axis=1)  # (S, K, 5)
         for poses in surveys:
             self._control_step(poses)
         for k in range(cfg.planning_steps):

@@ -46,7 +46,7 @@ def run_episode(
     world = world_for(config, city)
     belief = make_belief(config, world)
     # several scouts: refuse a map without room for their survey starts before the folder
-    survey_starts(city.scene, world, config.scouts, config.scout_separation_m)
+    starts_m = survey_starts(city.scene, world, config.scouts, config.scout_separation_m)
     run_dir = rf.prepare_run_dir(run_dir, force)
     rf.write_json(run_dir / rf.CONFIG, _resolved_config(config))
     if config.uses_nerf:
@@ -66,7 +66,7 @@ def run_episode(
     if progress:
         def main_progress(step: int, total: int, te: float) -> None:
             progress(offset + step, offset + total, te)
-    episode = Episode(config, world, belief, recorder, progress=main_progress)
+    episode = Episode(config, world, belief, recorder, progress=main_progress, starts_m=starts_m)
     started, status, error = time.perf_counter(), "failed", ""
     try:
         if pre:
