@@ -5,21 +5,19 @@ from __future__ import annotations
 import shutil
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 from rich.console import Console
 
 from activescout.errors import UserError
-from activescout.maps.pipeline import (
-    MAX_AREA_KM2,
-    PREVIEW_FILE,
-    BuiltMap,
-    build_from_osm_file,
-    fetch_bbox,
-    fetch_bundled,
-    parse_bbox,
-    parse_origin,
-)
+
+if TYPE_CHECKING:
+    from activescout.maps.pipeline import BuiltMap
+
+#: The default of --max-area-km2: maps.pipeline.MAX_AREA_KM2 (tests/test_cli_startup.py
+#: keeps them equal), here so that the help needs no pipeline (it loads trimesh).
+MAX_AREA_KM2 = 25.0
 
 
 class _Steps:
@@ -62,7 +60,7 @@ def fetch_map(
     overpass_url: str = typer.Option(None, "--overpass-url", help="Overpass API endpoint "
                                      "(default $ACTIVESCOUT_OVERPASS_URL, else overpass-api.de)."),
     max_area_km2: float = typer.Option(MAX_AREA_KM2, "--max-area-km2",
-                                       help="Largest --bbox area accepted."),
+                                       help="Largest --bbox area accepted (km^2)."),
     force: bool = typer.Option(False, "--force", help="Rebuild a map that already exists."),
     preview: Path = typer.Option(None, "--preview", help="Also copy the preview picture here "
                                  "(it is always written to maps/NAME/preview.png)."),
@@ -81,6 +79,15 @@ def fetch_map(
     if not map_name:
         raise UserError("no map name; e.g. `activescout fetch-map philly_cc`, or "
                         "`--osm-file PATH --name NAME`, or `--bbox S,W,N,E --name NAME`")
+    from activescout.maps.pipeline import (  # trimesh, osmium: on use only
+        PREVIEW_FILE,
+        build_from_osm_file,
+        fetch_bbox,
+        fetch_bundled,
+        parse_bbox,
+        parse_origin,
+    )
+
     lat_lon = parse_origin(origin) if origin else None
     console = Console(stderr=True)
     with _Steps(console) as steps:

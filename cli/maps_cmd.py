@@ -6,11 +6,11 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from activescout.maps.store import available_maps, built_maps, bundled_scenes, maps_dir
-
 
 def maps() -> None:
     """List the bundled scenes and the built maps (and the folder they are built in)."""
+    from activescout.maps.store import available_maps, built_maps, bundled_scenes, maps_dir
+
     built, bundled = set(built_maps()), bundled_scenes()
     table = Table("name", "title", "bundled", "built", caption=f"built maps: {maps_dir()}")
     for name in available_maps():

@@ -9,20 +9,6 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from activescout.episode.config import available_presets, load_preset
-from activescout.maps.store import available_maps
-from activescout.sweep import (
-    MANIFEST,
-    SweepSpec,
-    load_sweep_file,
-    make_executor,
-    parse_list,
-    parse_sets,
-    prepare_maps,
-    report_sweep,
-    run_sweep,
-    stop_on_sigterm,
-)
-from activescout.sweep.grid import parse_vary
 
 
 def sweep(
@@ -61,6 +47,19 @@ def sweep(
     report: bool = typer.Option(True, "--report/--no-report", help="Report on the sweep."),
 ) -> None:
     """Run every combination of the grid as its own run; rerun to resume."""
+    from activescout.maps.store import available_maps  # trimesh: on use only
+    from activescout.sweep import (
+        MANIFEST,
+        SweepSpec,
+        load_sweep_file,
+        make_executor,
+        parse_list,
+        parse_sets,
+        prepare_maps,
+        report_sweep,
+    )
+    from activescout.sweep.grid import parse_vary
+
     spec_args = load_sweep_file(sweep_file) if sweep_file else {}
     flags = {
         "maps": parse_list(maps, "maps"),
@@ -112,6 +111,8 @@ def sweep(
 
 
 def _run_with_progress(spec, out, runner, runs, console):
+    from activescout.sweep import run_sweep, stop_on_sigterm
+
     with Progress(
         TextColumn("[bold]sweep"),
         BarColumn(),
