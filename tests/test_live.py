@@ -136,3 +136,4 @@ def test_the_live_view_names_and_frames_images_as_view_imports_the_mcap(live_rrd
     assert frames(live_rrd) == frames(imported)
     assert frames(live_rrd)[topics.extra_scout(1, "camera/rgb")] == ["scout_1_camera_image_plane"]
     assert sorted(image_topics(2)) == sorted(frames(imported))
+    assert image_topics(1) == [topics.CAMERA_RGB, topics.CAMERA_DEPTH]  # one scout: as ever
