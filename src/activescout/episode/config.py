@@ -49,6 +49,8 @@ SEEN_RESETS = ("before", "reference")
 #: before it chose; ``independent``: each alone against the same filters (the reference
 #: code's ``num_agents`` loop).
 JOINT_RULES = ("greedy", "independent")
+#: How the planner counts the spare filter row (``spare_rows``; episode.loop).
+SPARE_ROWS = ("one", "missing")
 
 
 @dataclass(frozen=True)
@@ -105,6 +107,9 @@ class EpisodeConfig:
     candidates: int = 10
     particles: int = 10
     lambda_: float = 10.0
+    # the spare filter row in the scores: "one" (it counts once), or "missing" (the number
+    # of targets is known: once per target not found yet, not at all when all are found)
+    spare_rows: str = "one"
     objective_score: str = "exact"  # OBJECTIVE_SCORES
     choice: str = ""  # "" = the objective's own rule: proportional for MI, argmax for MAP
     choice_temperature: float = 1.0  # of the softmax choice rule
@@ -157,6 +162,7 @@ class EpisodeConfig:
             ("survey", SURVEYS),
             ("visibility", VISIBILITY_METHODS),
             ("joint", JOINT_RULES),
+            ("spare_rows", SPARE_ROWS),
         ):
             _require(
                 getattr(self, name) in valid,
