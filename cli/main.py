@@ -51,6 +51,10 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    # Help texts are rich markup (typer's default with rich installed; said here because
+    # every command's texts depend on it): a literal bracket is escaped, "\\[default: 4]",
+    # or rich reads it as a style tag and drops it.
+    rich_markup_mode="rich",
 )
 
 

@@ -16,7 +16,7 @@ def report(
         ..., help="Run folders, or folders holding runs (searched recursively)."
     ),
     out: Path = typer.Option(
-        None, "--out", help="Output folder. [default: report/ inside the first RUN_DIR]"
+        None, "--out", help="Output folder. \\[default: report/ inside the first RUN_DIR]"
     ),
     compare_paper: bool = typer.Option(
         False, "--compare-paper", help="Add the paper's Table II numbers next to ours."

@@ -20,10 +20,10 @@ from activescout.recording.run_folder import default_run_dir
 
 def run(
     map_name: str = typer.Option(
-        None, "--map", help="Map name (see `activescout maps`). [default: philly_cc]"
+        None, "--map", help="Map name (see `activescout maps`). \\[default: philly_cc]"
     ),
     policy: str = typer.Option(
-        None, help=f"Scout policy: {', '.join(SCOUT_POLICIES)}. [default: nerf-mi]"
+        None, help=f"Scout policy: {', '.join(SCOUT_POLICIES)}. \\[default: nerf-mi]"
     ),
     preset: str = typer.Option(
         None, help=f"A shipped preset of config fields: {', '.join(available_presets())} "
@@ -33,78 +33,83 @@ def run(
     target_policy: str = typer.Option(
         None, help="stationary, random-walk, goal, active (the paper's: a new hiding goal "
         "each planning step, at most 20 edges) or evasive (re-hides every step). "
-        "[default: active]"
+        "\\[default: active]"
     ),
-    targets: int = typer.Option(None, help="Number of targets. [default: 4]"),
+    targets: int = typer.Option(None, help="Number of targets. \\[default: 4]"),
     scouts: int = typer.Option(
         None, help="Number of scouts (known-map policies): each flies its own survey start "
-        "and leg, one filter bank takes all their views. [default: 1]"
+        "and leg, one filter bank takes all their views. \\[default: 1]"
     ),
     joint: str = typer.Option(
         None, help="How several scouts plan: greedy (in turn, each by what its view adds to "
-        "the views chosen before it) or independent (each alone). [default: greedy]"
+        "the views chosen before it) or independent (each alone). \\[default: greedy]"
     ),
     scout_separation_m: float = typer.Option(
         None, help="Least distance between two scouts (m): survey starts, waypoints, and "
-        "their legs at every control step (a scout with no such leg holds). [default: 30]"
+        "their legs at every control step (a scout with no such leg holds). \\[default: 30]"
     ),
-    seed: int = typer.Option(None, help="Seed of every random choice. [default: 88]"),
-    planning_steps: int = typer.Option(None, help="Planning steps after the survey. [default: 40]"),
-    control_steps: int = typer.Option(None, help="Control steps per planning step. [default: 30]"),
-    survey_images: int = typer.Option(None, help="Images of the initial survey. [default: 30]"),
+    seed: int = typer.Option(None, help="Seed of every random choice. \\[default: 88]"),
+    planning_steps: int = typer.Option(
+        None, help="Planning steps after the survey. \\[default: 40]"
+    ),
+    control_steps: int = typer.Option(
+        None, help="Control steps per planning step. \\[default: 30]"
+    ),
+    survey_images: int = typer.Option(None, help="Images of the initial survey. \\[default: 30]"),
     candidates: int = typer.Option(
-        None, help="Candidate waypoints per planning step. [default: 10]"
+        None, help="Candidate waypoints per planning step. \\[default: 10]"
     ),
-    particles: int = typer.Option(None, help="Pose particles per candidate. [default: 10]"),
+    particles: int = typer.Option(None, help="Pose particles per candidate. \\[default: 10]"),
     lambda_: float = typer.Option(
-        None, "--lambda", help="Weight of the detection term. [default: 10]"
+        None, "--lambda", help="Weight of the detection term. \\[default: 10]"
     ),
     detect_prob: float = typer.Option(
-        None, help="Detection probability of a visible target. [default: 0.95]"
+        None, help="Detection probability of a visible target. \\[default: 0.95]"
     ),
     kernel: str = typer.Option(
-        None, help="Filter motion kernel: ring (the reference code's) or gaussian. [default: ring]"
+        None, help="Filter motion kernel: ring (the reference code's) or gaussian. "
+        "\\[default: ring]"
     ),
     motion_rule: str = typer.Option(
         None, help="Filter motion step: mass-keeping (the kernel renormalised over the free "
         "cells it reaches), masked or unmasked (the reference code's). "
-        "[default: mass-keeping]"
+        "\\[default: mass-keeping]"
     ),
     estimator: str = typer.Option(
         None, help="Estimate shown in the progress bar and summary: mean (posterior mean) or "
         "top500 (the reference code's) or median (spatial median); metrics.csv records all "
-        "three. [default: mean]"
+        "three. \\[default: mean]"
     ),
     detect_rule: str = typer.Option(
         None, help="point (a target is a screen-space point, detectable to --detect-range-m) "
-        "or pixels (at least 4 px of its box, ~640 m at 320 px). [default: point]"
+        "or pixels (at least 4 px of its box, ~640 m at 320 px). \\[default: point]"
     ),
     detect_range_m: float = typer.Option(
-        None, help="Farthest detection, and by default farthest seen cell (m). [default: 1000]"
+        None, help="Farthest detection, and by default farthest seen cell (m). \\[default: 1000]"
     ),
     record_images: bool = typer.Option(
-        None, "--images/--no-images", help="Record RGB-D images in the MCAP. [default: yes]"
+        None, "--images/--no-images", help="Record RGB-D images in the MCAP. \\[default: yes]"
     ),
     config_file: Path = typer.Option(
         None, "--config", help="TOML/JSON file of config values; flags override it."
     ),
     run_dir: Path = typer.Option(
-        None, help="Run folder. [default: runs/MAP-POLICY-TARGETS-sSEED-TIME]"
+        None, help="Run folder. \\[default: runs/MAP-POLICY-TARGETS-sSEED-TIME]"
     ),
     nerf_steps: int = typer.Option(
         None,
         help="NeRF training steps after the survey and each planning step (4000: the "
-        "paper's NeRF:4k). [default: the profile's]",
+        "paper's NeRF:4k). \\[default: the profile's]",
     ),
     pretrain_steps: int = typer.Option(
         None,
         help="The paper's offline variant: first fly this many planning steps of nerf-mi "
-        "(own seed) and start the episode from that NeRF. [default: 0, none]",
+        "(own seed) and start the episode from that NeRF. \\[default: 0, none]",
     ),
     pretrain_nerf_steps: int = typer.Option(
         None,
         help="Training steps per phase of the pretraining flight (the paper: 4000, then "
-        "--nerf-steps 2000). [default: the profile's]",
+        "--nerf-steps 2000). \\[default: the profile's]",
     ),
     nerf_profile: str = typer.Option(None, help="NeRF profile: cpu-fast, cpu-fine, paper or tiny."),
     device: str = typer.Option(None, help="Where the NeRF trains: auto, cpu or cuda."),
@@ -116,7 +121,7 @@ def run(
     live_address: str = typer.Option(
         None,
         help="Rerun viewer to stream to, e.g. rerun+http://127.0.0.1:9876/proxy "
-        "[default: spawn one]",
+        "\\[default: spawn one]",
     ),
 ) -> None:
     """Simulate one episode: survey, then planning steps of control steps, all recorded."""
