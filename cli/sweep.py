@@ -19,7 +19,7 @@ def sweep(
     ),
     seeds: str = typer.Option(None, help="Comma-separated seeds, e.g. 72,80,88."),
     target_policy: str = typer.Option(
-        None, help="Comma-separated target policies (default: active)."
+        None, help="Comma-separated target policies. \\[default: active]"
     ),
     settings: list[str] = typer.Option(
         None, "--set", help="key=value of any run setting, for every run (repeatable)."
@@ -38,11 +38,11 @@ def sweep(
     ),
     executor: str = typer.Option("local", help="local (processes), ray, or inline."),
     workers: int = typer.Option(
-        None, help="Local worker processes (default: one per core).", min=1
+        None, help="Local worker processes. \\[default: one per core]", min=1
     ),
     ray_address: str = typer.Option(
-        None, help="Ray cluster address: auto, HOST:6379 or ray://HOST:10001 "
-        "(default: start a local instance)."
+        None, help="Ray cluster address: auto, HOST:6379 or ray://HOST:10001. "
+        "\\[default: start a local instance]"
     ),
     report: bool = typer.Option(True, "--report/--no-report", help="Report on the sweep."),
 ) -> None:

@@ -10,7 +10,7 @@ from typer.testing import CliRunner
 from activescout.cli.main import app
 from activescout.episode.config import EpisodeConfig
 
-COMMANDS = ["run", "report"]
+COMMANDS = ["run", "report", "sweep", "fetch-map", "nerf-fit"]
 #: A note as an option's help text writes it (with or without rich's escape).
 NOTE = re.compile(r"\\?\[default: [^\]]*\]")
 
