@@ -142,3 +142,17 @@ def test_reference_survey_climbs_spinning_then_turns_at_the_survey_pitch(small_c
     assert np.ptp(np.unwrap(np.deg2rad(climb[:, 3]))) == pytest.approx(2 * np.pi)
     assert np.all(turn[:, 2] == top[2]) and turn[-1, 4] == scene.survey_pitch_deg
     assert np.all(np.abs(turn[:, 4] - scene.survey_pitch_deg) <= 10.0)
+
+
+@pytest.mark.parametrize("option", [dict(hiding_model=True), dict(spare_rows="missing")])
+def test_filter_and_planner_options_change_the_run(tmp_path, small_city, tiny_config, option):
+    """The targets' own rule moves the filters (the errors change); counting the spare per
+    missing target changes the MI scores the planner records."""
+    tables = {}
+    for name, extra in (("default", {}), ("option", option)):
+        run_episode(tiny_config.override(**extra), tmp_path / name, city=small_city)
+        tables[name] = (pd.read_csv(tmp_path / name / "metrics.csv").filter(like="error_m_"),
+                        pd.read_csv(tmp_path / name / "planning.csv")["score"])
+    changed = tables["option"][0 if "hiding_model" in option else 1]
+    same = tables["default"][0 if "hiding_model" in option else 1]
+    assert not changed.equals(same)

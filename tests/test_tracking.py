@@ -164,6 +164,21 @@ def test_tracker_spare_logic(city):
     assert tracker.estimates([]).shape == (0, 2)
 
 
+def test_rows_to_score_count_the_spare_once_per_target_not_found(city):
+    grid = city.grid
+    tracker = MultiTargetTracker(grid, corner_ring_kernel())
+    view = region_mask(grid, 100, 200, 100, 200)
+    tracker.step(view, {7: np.array([150.0, 150.0])})  # rows: target 7, the spare
+    w = tracker.filter_weights()
+    np.testing.assert_array_equal(tracker.rows_to_score(w), w)  # no count known
+    rows = tracker.rows_to_score(w, known_targets=4)  # 3 not found: the spare thrice
+    np.testing.assert_array_equal(rows, w[[0, 1, 1, 1]])
+    tracker.step(view, {3: np.array([120.0, 180.0]), 9: np.array([190.0, 110.0]),
+                        5: np.array([130.0, 130.0])})
+    w = tracker.filter_weights()
+    np.testing.assert_array_equal(tracker.rows_to_score(w, known_targets=4), w[:4])  # no spare
+
+
 def test_tracker_step_without_prediction_keeps_a_detection_sharp(city):
     grid = city.grid
     nothing = np.zeros(grid.n_cells)

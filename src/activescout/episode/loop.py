@@ -225,17 +225,6 @@ class Episode:
                 by_target.setdefault(d.target_index, d)
         return list(by_target.values())
 
-    def _rows_to_score(self, weights: np.ndarray) -> np.ndarray:
-        """The filter rows the planner scores. With ``spare_rows = "missing"`` the
-        tracker knows how many targets there are: the spare, the belief of every target
-        not found yet, counts once per such target, and not at all once all are found."""
-        if self.config.spare_rows == "one":
-            return weights
-        missing = max(self.config.targets - len(self.tracker.found_ids), 0)
-        spare = self.tracker.spare_row
-        return np.concatenate([np.delete(weights, spare, axis=0),
-                               np.repeat(weights[spare : spare + 1], missing, axis=0)])
-
     def _plan_legs(self) -> np.ndarray:
         """(control_steps, K, 5) the poses of every scout's next leg."""
         timer, cfg, state = _Timer(), self.config, self.state
@@ -243,8 +232,9 @@ class Episode:
             belief_metrics = self.belief.update()
         with timer("planning"):
             delay = cfg.scored_views_delay
-            weights = self._rows_to_score(self.tracker.predicted_weights(delay) if delay
-                                          else self.tracker.filter_weights())
+            weights = self.tracker.rows_to_score(
+                self.tracker.predicted_weights(delay) if delay else self.tracker.filter_weights(),
+                known_targets=cfg.targets if cfg.spare_rows == "missing" else None)
             first = state.planning_step % cfg.scouts  # the greedy order rotates
             plans: list[Plan] = self.planner.plan_joint(
                 self.belief, weights, self.city.scene, self.rng, cfg.scouts,

@@ -75,6 +75,18 @@ class MultiTargetTracker:
         rows = {self._row_of[int(t)]: np.asarray(z, float) for t, z in detections.items()}
         self.bank.update(visibility, rows, rng)
 
+    def rows_to_score(self, weights: np.ndarray, known_targets: int | None = None) -> np.ndarray:
+        """The filter rows (F', N) a planner scores views against, from the bank's rows
+        ``weights`` (F, N). With no known number of targets, all of them (the spare
+        once). With ``known_targets`` every target not found yet has the spare's belief,
+        so the spare counts once per such target, and not at all once all are found."""
+        if known_targets is None:
+            return weights
+        missing = max(known_targets - len(self.found_ids), 0)
+        spare = self.spare_row
+        return np.concatenate([np.delete(weights, spare, axis=0),
+                               np.repeat(weights[spare : spare + 1], missing, axis=0)])
+
     def move(self, transition) -> None:
         """Motion update of every filter by the targets' own (N, N) transition."""
         self.bank.move(transition)
