@@ -17,13 +17,35 @@ from activescout.episode.config import (
 )
 from activescout.recording.run_folder import default_run_dir
 
+#: What an unset flag falls back to: the one place the defaults are written, which the
+#: options' ``[default: X]`` notes read.
+DEFAULTS = EpisodeConfig()
+
+
+def noted(text: str, field: str, means: dict | None = None) -> str:
+    """``text`` and the ``[default: X]`` note of the config field an option sets: the
+    field's value in `EpisodeConfig`, or what ``means`` says that value stands for
+    (``{0: "the profile's"}``). The bracket is escaped: help texts are rich markup
+    (cli.main)."""
+    value = getattr(DEFAULTS, field)
+    return f"{text} \\[default: {(means or {}).get(value, shown(value))}]"
+
+
+def shown(value: object) -> str:
+    """A default as a note writes it: strings bare, yes/no, 30 for 30.0."""
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float) and value.is_integer():
+        return str(int(value))
+    return str(value)
+
 
 def run(
     map_name: str = typer.Option(
-        None, "--map", help="Map name (see `activescout maps`). \\[default: philly_cc]"
+        None, "--map", help=noted("Map name (see `activescout maps`).", "map")
     ),
     policy: str = typer.Option(
-        None, help=f"Scout policy: {', '.join(SCOUT_POLICIES)}. \\[default: nerf-mi]"
+        None, help=noted(f"Scout policy: {', '.join(SCOUT_POLICIES)}.", "policy")
     ),
     preset: str = typer.Option(
         None, help=f"A shipped preset of config fields: {', '.join(available_presets())} "
@@ -31,64 +53,73 @@ def run(
         "override it."
     ),
     target_policy: str = typer.Option(
-        None, help="stationary, random-walk, goal, active (the paper's: a new hiding goal "
-        "each planning step, at most 20 edges) or evasive (re-hides every step). "
-        "\\[default: active]"
+        None, help=noted("stationary, random-walk, goal, active (the paper's: a new hiding "
+                         "goal each planning step, at most 20 edges) or evasive (re-hides "
+                         "every step).", "target_policy")
     ),
-    targets: int = typer.Option(None, help="Number of targets. \\[default: 4]"),
+    targets: int = typer.Option(None, help=noted("Number of targets.", "targets")),
     scouts: int = typer.Option(
-        None, help="Number of scouts (known-map policies): each flies its own survey start "
-        "and leg, one filter bank takes all their views. \\[default: 1]"
+        None, help=noted("Number of scouts (known-map policies): each flies its own survey "
+                         "start and leg, one filter bank takes all their views.", "scouts")
     ),
     joint: str = typer.Option(
-        None, help="How several scouts plan: greedy (in turn, each by what its view adds to "
-        "the views chosen before it) or independent (each alone). \\[default: greedy]"
+        None, help=noted("How several scouts plan: greedy (in turn, each by what its view "
+                         "adds to the views chosen before it) or independent (each alone).",
+                         "joint")
     ),
     scout_separation_m: float = typer.Option(
-        None, help="Least distance between two scouts (m): survey starts, waypoints, and "
-        "their legs at every control step (a scout with no such leg holds). \\[default: 30]"
+        None, help=noted("Least distance between two scouts (m): survey starts, waypoints, "
+                         "and their legs at every control step (a scout with no such leg "
+                         "holds).", "scout_separation_m")
     ),
-    seed: int = typer.Option(None, help="Seed of every random choice. \\[default: 88]"),
+    seed: int = typer.Option(None, help=noted("Seed of every random choice.", "seed")),
     planning_steps: int = typer.Option(
-        None, help="Planning steps after the survey. \\[default: 40]"
+        None, help=noted("Planning steps after the survey.", "planning_steps")
     ),
     control_steps: int = typer.Option(
-        None, help="Control steps per planning step. \\[default: 30]"
+        None, help=noted("Control steps per planning step.", "control_steps")
     ),
-    survey_images: int = typer.Option(None, help="Images of the initial survey. \\[default: 30]"),
+    survey_images: int = typer.Option(
+        None, help=noted("Images of the initial survey.", "survey_images")
+    ),
     candidates: int = typer.Option(
-        None, help="Candidate waypoints per planning step. \\[default: 10]"
+        None, help=noted("Candidate waypoints per planning step.", "candidates")
     ),
-    particles: int = typer.Option(None, help="Pose particles per candidate. \\[default: 10]"),
+    particles: int = typer.Option(
+        None, help=noted("Pose particles per candidate.", "particles")
+    ),
     lambda_: float = typer.Option(
-        None, "--lambda", help="Weight of the detection term. \\[default: 10]"
+        None, "--lambda", help=noted("Weight of the detection term.", "lambda_")
     ),
     detect_prob: float = typer.Option(
-        None, help="Detection probability of a visible target. \\[default: 0.95]"
+        None, help=noted("Detection probability of a visible target.", "detect_prob")
     ),
     kernel: str = typer.Option(
-        None, help="Filter motion kernel: ring (the reference code's) or gaussian. "
-        "\\[default: ring]"
+        None, help=noted("Filter motion kernel: ring (the reference code's) or gaussian.",
+                         "kernel")
     ),
     motion_rule: str = typer.Option(
-        None, help="Filter motion step: mass-keeping (the kernel renormalised over the free "
-        "cells it reaches), masked or unmasked (the reference code's). "
-        "\\[default: mass-keeping]"
+        None, help=noted("Filter motion step: mass-keeping (the kernel renormalised over the "
+                         "free cells it reaches), masked or unmasked (the reference code's).",
+                         "motion_rule")
     ),
     estimator: str = typer.Option(
-        None, help="Estimate shown in the progress bar and summary: mean (posterior mean) or "
-        "top500 (the reference code's) or median (spatial median); metrics.csv records all "
-        "three. \\[default: mean]"
+        None, help=noted("Estimate shown in the progress bar and summary: mean (posterior "
+                         "mean) or top500 (the reference code's) or median (spatial median); "
+                         "metrics.csv records all three.", "estimator")
     ),
     detect_rule: str = typer.Option(
-        None, help="point (a target is a screen-space point, detectable to --detect-range-m) "
-        "or pixels (at least 4 px of its box, ~640 m at 320 px). \\[default: point]"
+        None, help=noted("point (a target is a screen-space point, detectable to "
+                         "--detect-range-m) or pixels (at least 4 px of its box, ~640 m at "
+                         "320 px).", "detect_rule")
     ),
     detect_range_m: float = typer.Option(
-        None, help="Farthest detection, and by default farthest seen cell (m). \\[default: 1000]"
+        None, help=noted("Farthest detection, and by default farthest seen cell (m).",
+                         "detect_range_m")
     ),
     record_images: bool = typer.Option(
-        None, "--images/--no-images", help="Record RGB-D images in the MCAP. \\[default: yes]"
+        None, "--images/--no-images",
+        help=noted("Record RGB-D images in the MCAP.", "record_images")
     ),
     config_file: Path = typer.Option(
         None, "--config", help="TOML/JSON file of config values; flags override it."
@@ -98,18 +129,19 @@ def run(
     ),
     nerf_steps: int = typer.Option(
         None,
-        help="NeRF training steps after the survey and each planning step (4000: the "
-        "paper's NeRF:4k). \\[default: the profile's]",
+        help=noted("NeRF training steps after the survey and each planning step (4000: the "
+                   "paper's NeRF:4k).", "nerf_steps", {0: "the profile's"}),
     ),
     pretrain_steps: int = typer.Option(
         None,
-        help="The paper's offline variant: first fly this many planning steps of nerf-mi "
-        "(own seed) and start the episode from that NeRF. \\[default: 0, none]",
+        help=noted("The paper's offline variant: first fly this many planning steps of "
+                   "nerf-mi (own seed) and start the episode from that NeRF.",
+                   "pretrain_steps", {0: "0, none"}),
     ),
     pretrain_nerf_steps: int = typer.Option(
         None,
-        help="Training steps per phase of the pretraining flight (the paper: 4000, then "
-        "--nerf-steps 2000). \\[default: the profile's]",
+        help=noted("Training steps per phase of the pretraining flight (the paper: 4000, "
+                   "then --nerf-steps 2000).", "pretrain_nerf_steps", {0: "the profile's"}),
     ),
     nerf_profile: str = typer.Option(None, help="NeRF profile: cpu-fast, cpu-fine, paper or tiny."),
     device: str = typer.Option(None, help="Where the NeRF trains: auto, cpu or cuda."),
@@ -156,7 +188,7 @@ def run(
         device=device,
         precision=precision,
     )
-    config = EpisodeConfig().override(**presets).override(**values).override(**flags)
+    config = DEFAULTS.override(**presets).override(**values).override(**flags)
     folder = run_dir or default_run_dir(
         Path("runs"), config.map, config.policy, config.target_policy, config.seed
     )
