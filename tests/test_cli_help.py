@@ -1,12 +1,18 @@
 """Every command's --help shows the defaults its option texts name: a ``[default: X]``
-note is text, never read as a rich markup tag (and dropped)."""
+note is text, never read as a rich markup tag (and dropped). run's notes are its config
+fields' values in `EpisodeConfig`, read from there (cli.run.noted)."""
 
+import importlib.util
 import re
+from dataclasses import dataclass, fields
 
 import pytest
+import typer
 from typer.main import get_command
 from typer.testing import CliRunner
 
+import activescout.episode.config as config_module
+from activescout.cli import run as run_module
 from activescout.cli.main import app
 from activescout.episode.config import EpisodeConfig
 
@@ -30,15 +36,114 @@ def written_notes(command: str) -> list[str]:
     return [note.removeprefix("\\") for note in notes]
 
 
-def test_run_help_shows_the_configs_defaults():
-    """Each on its option's row, the value the episode takes when the flag is left out."""
-    shown = help_text("run")
-    config = EpisodeConfig()
-    for option, value in [("--targets", config.targets), ("--policy", config.policy),
-                          ("--seed", config.seed), ("--map", config.map)]:
-        # the option's own row: nothing bracketed between its name and the note
-        note = rf"\[default: {re.escape(str(value))}\]"
-        assert re.search(rf"{option} <\w+> [^[]*{note}", shown), option
+#: run's options whose notes name no config field: the run folder, the viewer, and
+#: typer's own notes of its False flags ("[default: no-force]").
+NOT_CONFIG = {"--run-dir", "--live-address", "--force", "--live"}
+#: What the words of a note stand for: the field's value (--nerf-steps 0: the profile's).
+WORDS = {"the profile's": 0}
+#: An option's row starts at the box's edge; the lines it wraps onto are indented.
+ROW = re.compile(r"│ (--[\w-]+)")
+SHOWN_NOTE = re.compile(r"\[default: ([^\]]*)\]")
+
+
+def option_rows(command_app: typer.Typer, *args: str) -> dict[str, str]:
+    """Each option's row of ``ARGS --help`` on a wide terminal: its first option, and the
+    row's text with the lines it wraps onto joined."""
+    done = CliRunner().invoke(command_app, [*args, "--help"], env={"COLUMNS": "200"})
+    assert done.exit_code == 0, done.output
+    rows, option = {}, None
+    for line in done.output.splitlines():
+        if not line.startswith("│"):  # the box's top or bottom edge
+            option = None
+            continue
+        start = ROW.match(line)
+        option = start.group(1) if start else option
+        if option:
+            rows[option] = f"{rows.get(option, '')} {line.strip('│ ')}"
+    return {option: " ".join(text.split()) for option, text in rows.items()}
+
+
+def config_fields(command) -> dict[str, str]:
+    """The config field each option of COMMAND sets, by its first option: the parameter's
+    name, else the option's (``--map``)."""
+    names = {field.name for field in fields(EpisodeConfig)}
+    found = {}
+    for param in command.params:
+        option = param.opts[0]
+        name = param.name if param.name in names else option.lstrip("-").replace("-", "_")
+        if name in names:
+            found[option] = name
+    return found
+
+
+def read_note(note: str, default: object) -> object:
+    """The value a note writes, as the type of the field's default (None: not one)."""
+    if note in WORDS:
+        return WORDS[note]
+    if isinstance(default, bool):
+        return {"yes": True, "no": False}.get(note)
+    if isinstance(default, str):
+        return note
+    try:  # "0, none": the value, then what it means
+        return type(default)(note.split(",")[0])
+    except ValueError:
+        return None
+
+
+def disagreeing_notes(rows: dict[str, str], command, defaults: EpisodeConfig) -> dict:
+    """The notes of ``rows`` that are not their config field's value in ``defaults``,
+    option -> (note, default); an option with a note and no field is one of them."""
+    by_option = config_fields(command)
+    wrong = {}
+    for option, row in rows.items():
+        notes = SHOWN_NOTE.findall(row)
+        if not notes or option in NOT_CONFIG:
+            continue
+        if option not in by_option:
+            wrong[option] = (notes, "no config field")
+            continue
+        default = getattr(defaults, by_option[option])
+        if len(notes) != 1 or read_note(notes[0], default) != default:
+            wrong[option] = (notes, default)
+    return wrong
+
+
+def test_every_note_of_run_is_its_config_fields_default():
+    """Each ``[default: X]`` note on a row of run --help is the value the episode takes
+    when the flag is left out, and every note the options write is on its row."""
+    command = get_command(app).commands["run"]
+    rows = option_rows(app, "run")
+    assert not disagreeing_notes(rows, command, EpisodeConfig())
+    written = {param.opts[0] for param in command.params if NOTE.search(param.help or "")}
+    shown = {option for option, row in rows.items() if SHOWN_NOTE.search(row)}
+    assert written - NOT_CONFIG <= set(config_fields(command))
+    assert shown == written | {"--force", "--live"}, "typer adds the False flags' notes"
+    assert len(written - NOT_CONFIG) >= 20, "the rows are found"
+
+
+def test_a_default_changed_in_the_config_is_the_one_run_help_shows(monkeypatch):
+    """The notes read EpisodeConfig, not a copy of its values: run.py loaded against a
+    config with other defaults shows those."""
+    @dataclass(frozen=True)
+    class Changed(EpisodeConfig):
+        targets: int = 7
+        detect_prob: float = 0.5
+        map: str = "nyc_stuy"
+        nerf_steps: int = 4000
+
+    monkeypatch.setattr(config_module, "EpisodeConfig", Changed)
+    spec = importlib.util.spec_from_file_location("changed_run", run_module.__file__)
+    changed = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(changed)
+    changed_app = typer.Typer(rich_markup_mode="rich")
+    changed.register(changed_app)  # its one command: the app's --help is run's
+    rows = option_rows(changed_app)
+    command = get_command(changed_app)
+    assert not disagreeing_notes(rows, command, Changed())
+    assert rows["--targets"].endswith("[default: 7]")
+    assert rows["--nerf-steps"].endswith("[default: 4000]")
+    assert set(disagreeing_notes(rows, command, EpisodeConfig())) == {
+        "--targets", "--detect-prob", "--map", "--nerf-steps"}
 
 
 @pytest.mark.parametrize("command", COMMANDS)
