@@ -10,6 +10,9 @@ import typer
 from activescout.camera import SKY_DEPTH_M, Intrinsics
 from activescout.errors import UserError
 
+#: The camera a view is rendered with when --width, --height, --fov are left out.
+CAMERA = Intrinsics()
+
 
 def parse_pose(text: str) -> np.ndarray:
     """``"x,y,z,yaw,pitch"`` (metres, degrees) -> (5,) array, or UserError."""
@@ -47,9 +50,9 @@ def render(
         help="RGB picture; the depth picture goes beside it (NAME_depth.png)."),
     targets: int = typer.Option(0, "--targets", help="Place N targets on random free cells."),
     seed: int = typer.Option(0, "--seed", help="Seed of the target placement."),
-    width: int = typer.Option(320, "--width", help="Image width (px)."),
-    height: int = typer.Option(320, "--height", help="Image height (px)."),
-    fov: float = typer.Option(90.0, "--fov", help="Horizontal field of view (deg)."),
+    width: int = typer.Option(CAMERA.width_px, "--width", help="Image width (px)."),
+    height: int = typer.Option(CAMERA.height_px, "--height", help="Image height (px)."),
+    fov: float = typer.Option(CAMERA.hfov_deg, "--fov", help="Horizontal field of view (deg)."),
 ) -> None:
     """Render the view from a pose: RGB to --out, colour-mapped depth beside it."""
     from PIL import Image
