@@ -12,6 +12,7 @@ from typer.main import get_command
 from typer.testing import CliRunner
 
 import activescout.episode.config as config_module
+from activescout.camera import Intrinsics
 from activescout.cli import run as run_module
 from activescout.cli.main import app
 from activescout.episode.config import EpisodeConfig
@@ -41,8 +42,9 @@ def written_notes(command: str) -> list[str]:
 NOT_CONFIG = {"--run-dir", "--live-address", "--force", "--live"}
 #: What the words of a note stand for: the field's value (--nerf-steps 0: the profile's).
 WORDS = {"the profile's": 0}
-#: An option's row starts at the box's edge; the lines it wraps onto are indented.
-ROW = re.compile(r"│ (--[\w-]+)")
+#: An option's row starts at the box's edge (after a required option's "*"); the lines
+#: it wraps onto are indented to the help column.
+ROW = re.compile(r"│ [* ]{0,3}(--[\w-]+)")
 SHOWN_NOTE = re.compile(r"\[default: ([^\]]*)\]")
 
 
@@ -153,3 +155,12 @@ def test_every_default_note_is_shown(command):
     assert notes, "a default this command's help names is written as [default: X]"
     missing = [note for note in notes if note not in shown]
     assert not missing, missing
+
+
+def test_render_help_shows_the_cameras_defaults():
+    """render's --width, --height, --fov left out are `Intrinsics`' defaults, as shown."""
+    rows = option_rows(app, "render")
+    camera = Intrinsics()
+    for option, value in [("--width", camera.width_px), ("--height", camera.height_px),
+                          ("--fov", camera.hfov_deg)]:
+        assert rows[option].endswith(f"[default: {value}]"), rows[option]
