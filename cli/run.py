@@ -143,10 +143,13 @@ def run(
         help=noted("Training steps per phase of the pretraining flight (the paper: 4000, "
                    "then --nerf-steps 2000).", "pretrain_nerf_steps", {0: "the profile's"}),
     ),
-    nerf_profile: str = typer.Option(None, help="NeRF profile: cpu-fast, cpu-fine, paper or tiny."),
-    device: str = typer.Option(None, help="Where the NeRF trains: auto, cpu or cuda."),
+    nerf_profile: str = typer.Option(
+        None, help=noted("NeRF profile: cpu-fast, cpu-fine, paper or tiny.", "nerf_profile")),
+    device: str = typer.Option(
+        None, help=noted("Where the NeRF trains: auto, cpu or cuda.", "device")),
     precision: str = typer.Option(
-        None, help="The NeRF MLP's dtype: auto (what the CPU or GPU runs fastest), fp32 or bf16."
+        None, help=noted("The NeRF MLP's dtype: auto (what the CPU or GPU runs fastest), fp32 "
+                         "or bf16.", "precision")
     ),
     force: bool = typer.Option(False, help="Replace an existing run folder."),
     live: bool = typer.Option(False, help="Also stream the run to a Rerun viewer."),
