@@ -202,7 +202,9 @@ def run(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
         MofNCompleteColumn(),
-        TextColumn("mean TE {task.fields[te]:>7.1f} m"),
+        # this step's error, averaged over the targets: the run's TE mean (over time) is
+        # printed at the end, and the two differ
+        TextColumn("error now {task.fields[te]:>7.1f} m"),
         TimeElapsedColumn(),
         console=console,
     )
