@@ -80,15 +80,21 @@ def test_expected_detections():
         expected_detections(w, np.ones((2, 4)), 0.9)
 
 
+def brute_force_reduction(spread, w, v, p_d, p_f):
+    """``spread`` (of normalised weights) of the prior minus its expectation over the two
+    outcomes of a view with visibility v."""
+    q = p_d * v + p_f * (1 - v)
+    p_y1 = float(np.sum(w * q))
+    return (spread(w / w.sum()) - p_y1 * spread(w * q / (w * q).sum())
+            - (1 - p_y1) * spread(w * (1 - q) / (w * (1 - q)).sum()))
+
+
 def brute_force_variance_reduction(w, v, xy, p_d, p_f):
     """Prior trace of the covariance minus its expectation over the two outcomes."""
     def trace(u):
-        u = u / u.sum()
         return float((u * ((xy - u @ xy) ** 2).sum(1)).sum())
 
-    q = p_d * v + p_f * (1 - v)
-    p_y1 = float(np.sum(w * q))
-    return trace(w) - p_y1 * trace(w * q) - (1 - p_y1) * trace(w * (1 - q))
+    return brute_force_reduction(trace, w, v, p_d, p_f)
 
 
 def test_variance_reduction_matches_brute_force():
@@ -128,13 +134,10 @@ def brute_force_error_reduction(w, v, xy, p_d, p_f):
     """Prior mean distance to the posterior mean minus its expectation over the two
     outcomes, cell by cell."""
     def mean_distance(u):
-        u = u / u.sum()
         mean = sum(u[n] * xy[n] for n in range(len(u)))
         return sum(u[n] * np.hypot(*(xy[n] - mean)) for n in range(len(u)))
 
-    q = p_d * v + p_f * (1 - v)
-    p_y1 = float(np.sum(w * q))
-    return mean_distance(w) - p_y1 * mean_distance(w * q) - (1 - p_y1) * mean_distance(w * (1 - q))
+    return brute_force_reduction(mean_distance, w, v, p_d, p_f)
 
 
 def test_error_reduction_matches_brute_force():

@@ -176,6 +176,12 @@ class ActiveHiding(TargetPolicy):
         cells = super().reset(rng, city, n_targets)
         self.centres_m = city.grid.centres_m
         self.grid_shape = city.grid.shape
+        # the walkable cell nearest to every cell (itself if walkable), where a cut walk
+        # of :meth:`transition` is snapped to
+        rows, cols = ndimage.distance_transform_edt(
+            ~self.walkable.reshape(self.grid_shape), return_distances=False,
+            return_indices=True)
+        self.nearest_walkable = (rows * self.grid_shape[1] + cols).ravel()
         self.goals = cells.copy()
         self.paths: list[list[int]] = [[] for _ in range(n_targets)]
         return cells
@@ -213,17 +219,7 @@ class ActiveHiding(TargetPolicy):
         frac = np.minimum(1.0, self.max_edges / np.maximum(steps, 1))
         cells = (np.rint(r0 + frac * (r1 - r0)).astype(int) * nx
                  + np.rint(c0 + frac * (c1 - c0)).astype(int))
-        return np.where(steps <= self.max_edges, goals, self._nearest_walkable[cells])
-
-    @property
-    def _nearest_walkable(self) -> np.ndarray:
-        """(N,) the walkable cell nearest to every cell (itself if walkable)."""
-        if getattr(self, "_nearest_cache", None) is None:
-            rows, cols = ndimage.distance_transform_edt(
-                ~self.walkable.reshape(self.grid_shape), return_distances=False,
-                return_indices=True)
-            self._nearest_cache = (rows * self.grid_shape[1] + cols).ravel()
-        return self._nearest_cache
+        return np.where(steps <= self.max_edges, goals, self.nearest_walkable[cells])
 
     def _plan(self, cells, seen, rng):
         unseen = np.flatnonzero(self.walkable & ~seen)
