@@ -11,13 +11,10 @@ import typer
 from rich.console import Console
 
 from activescout.errors import UserError
+from activescout.maps.bbox import MAX_AREA_KM2, parse_bbox, parse_origin
 
 if TYPE_CHECKING:
     from activescout.maps.pipeline import BuiltMap
-
-#: The default of --max-area-km2: maps.pipeline.MAX_AREA_KM2 (tests/test_cli_startup.py
-#: keeps them equal), here so that the help needs no pipeline (it loads trimesh).
-MAX_AREA_KM2 = 25.0
 
 
 class _Steps:
@@ -85,8 +82,6 @@ def fetch_map(
         build_from_osm_file,
         fetch_bbox,
         fetch_bundled,
-        parse_bbox,
-        parse_origin,
     )
 
     lat_lon = parse_origin(origin) if origin else None

@@ -13,7 +13,8 @@ from osm_xml import small_town
 
 from activescout.errors import UserError
 from activescout.maps import pipeline
-from activescout.maps.pipeline import check_bbox, fetch_bbox, parse_bbox
+from activescout.maps.bbox import check_bbox, parse_bbox
+from activescout.maps.pipeline import fetch_bbox
 
 BBOX = (39.999, -75.001, 40.001, -74.999)  # around small_town's origin (40, -75)
 
