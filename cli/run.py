@@ -110,8 +110,9 @@ def run(
     ),
     detect_rule: str = typer.Option(
         None, help=noted("point (a target is a screen-space point, detectable to "
-                         "--detect-range-m) or pixels (at least 4 px of its box, ~640 m at "
-                         "320 px).", "detect_rule")
+                         "--detect-range-m), sprite (the reference's 8 px point sprite: "
+                         "also when a corner of it clears an occluder) or pixels (at least "
+                         "4 px of its box, ~640 m at 320 px).", "detect_rule")
     ),
     detect_range_m: float = typer.Option(
         None, help=noted("Farthest detection, and by default farthest seen cell (m).",

@@ -21,7 +21,7 @@ from activescout.maps.synthetic import box_city
 from activescout.sim import TARGET_COLOURS, InvalidPoseError, World
 from activescout.sim.raycast import RayVisibility
 from activescout.sim.shading import Sun, split_ground, sun_shaded
-from activescout.sim.visibility import in_view
+from activescout.sim.visibility import in_view, sprite_points
 from activescout.sim.world import VISIBILITY_METHODS
 
 # A wall facing the origin 40 m east (x = 40, y in [-10, 10], 20 m tall), a box to the
@@ -122,6 +122,58 @@ def test_point_rule_detects_at_the_centre_what_a_cell_test_sees(world, method):
         assert world.detect(pose, np.random.default_rng(0), detect_prob=0.0) == []
     finally:
         world.set_targets(np.zeros((0, 3)))
+
+
+def test_sprite_points_cover_the_8_px_square_at_the_points_depth(world):
+    pose = np.array([0.0, 0.0, 10.0, 20.0, -10.0])
+    points = np.array([[50.0, 30.0, 4.0], [30.0, -5.0, 2.0]])
+    u, v, z = project_points(points, pose, world.intrinsics)
+    fragments = sprite_points(points, pose, world.intrinsics, 8)
+    assert fragments.shape == (2, 64, 3)
+    fu, fv, fz = project_points(fragments, pose, world.intrinsics)
+    np.testing.assert_allclose(fz, np.repeat(z[:, None], 64, axis=1))
+    for i in range(2):  # 8 x 8 distinct pixel centres, each within 4 px of the point
+        columns, rows = np.unique(np.round(fu[i] - 0.5)), np.unique(np.round(fv[i] - 0.5))
+        assert len(columns) == len(rows) == 8
+        np.testing.assert_allclose(fu[i] % 1.0, 0.5, atol=1e-6)
+        assert np.all(np.abs(fu[i] - u[i]) <= 4.0) and np.all(np.abs(fv[i] - v[i]) <= 4.0)
+
+
+def test_sprite_rule_detects_a_target_just_below_a_roof_line():
+    """The reference draws a target as an 8 px point sprite: a corner of it clears the
+    wall's roof line when the centre is hidden by under 4 px (1.8 m at 72 m), so the
+    sprite rule detects it and the point rule does not; deeper behind, neither does."""
+    city = box_city([WALL])
+    pose = np.array([0.0, 0.0, 30.0, 0.0, -10.0])
+    # The line of sight over the wall's far roof edge (60, 0, 20) passes x = 70 at 18.3 m.
+    targets = [[70.0, 0.0, 19.0], [70.0, 0.0, 17.5], [70.0, 0.0, 10.0]]
+    found = {}
+    for rule in ("point", "sprite"):
+        world = World(city, detect_rule=rule)
+        world.set_targets(targets)
+        detections = world.detect(pose, np.random.default_rng(0), detect_prob=1.0)
+        found[rule] = [d.target_index for d in detections]
+        for d in detections:  # at the target's centre, as the point rule's
+            np.testing.assert_array_equal(d.position_m, targets[d.target_index])
+    assert found == {"point": [0], "sprite": [0, 1]}
+
+
+def test_sprite_rule_sees_what_the_point_rule_sees_and_more():
+    city = box_city([WALL, NORTH_EAST, TOWER])
+    point, sprite = World(city), World(city, detect_rule="sprite")
+    rng = np.random.default_rng(3)
+    targets = np.c_[rng.uniform(-150, 150, (300, 2)), np.full(300, 4.0)]
+    targets = targets[~city.inside_building(targets)]
+    counts = np.zeros(2, dtype=int)
+    for pose in ([0.0, 0.0, 30.0, 0.0, -20.0], [-120.0, 80.0, 15.0, -30.0, -10.0],
+                 [100.0, -100.0, 40.0, 135.0, -30.0]):
+        sprite.set_targets(targets)
+        centre = point.visible_points(np.array(pose), targets,
+                                      max_range_m=point.detection_range_m)
+        halo = sprite.sprite_visible(np.array(pose))
+        assert not (centre & ~halo).any()
+        counts += centre.sum(), halo.sum()
+    assert counts[1] > counts[0]
 
 
 def test_target_behind_building_hidden_in_open_detected(pixel_world):

@@ -10,9 +10,14 @@ Detection rules of ``World.detect`` (:data:`DETECT_RULES`):
   image and is not behind a building at its pixel: the test that ``World.visible_cells``
   applies to cell centres, so a target standing in a seen cell is detectable, which is
   what the filters' likelihood assumes. An 8 m target at 1000 m spans 1.3 px of a
-  320 px, 90 deg image, so it needs no pixel count. The reference draws the point as an
-  8 x 8 px sprite and also detects a target whose centre is just hidden when a corner of
-  the sprite clears the silhouette; that halo is left out here.
+  320 px, 90 deg image, so it needs no pixel count.
+* ``sprite`` (the reference code exactly): the point is drawn as the reference draws it,
+  a :data:`SPRITE_PX` (8) px square point sprite at the target's depth, and the target is
+  detectable when any of its fragments survives the depth test. So a target whose centre
+  is just hidden is still detected when a corner of the sprite clears a roof line or a
+  corner: within 4 px, 12 m at 600 m. From random poses that makes a target detectable
+  about 1.4x as often as its centre alone (docs/results.md). The cells the filters count
+  as seen stay 1-px points, as in the reference.
 * ``pixels`` (physical): at least ``MIN_TARGET_PIXELS`` (4) pixels of the target's box
   survive the depth test of a segmentation pass, which limits the range to
   :func:`~activescout.sim.visibility.detection_range_m` (640 m for an 8 m box at 320 px).
@@ -26,9 +31,12 @@ from __future__ import annotations
 
 from activescout.camera import Intrinsics
 
-DETECT_RULES = ("point", "pixels")
+DETECT_RULES = ("point", "sprite", "pixels")
 DEFAULT_DETECT_RULE = "point"
 DEFAULT_RANGE_M = 1000.0
+#: Side of the ``sprite`` rule's point sprite, pixels of the sensor image (the reference's
+#: ``target_size``, drawn with ``ctx.point_size`` at 320 x 320 px).
+SPRITE_PX = 8
 #: How the filter cells a view sees are decided (``EpisodeConfig.visibility``): line of
 #: sight over a height field (the city's raster in the simulator; the NeRF belief's
 #: observed surfaces collapsed to columns), or the references: depth renders of the
@@ -46,9 +54,9 @@ def sensing_ranges_m(
 ) -> tuple[float, float]:
     """``(detection range, seen range)`` in metres for a detection rule.
 
-    The ``point`` rule detects up to ``detect_range_m``; the ``pixels`` rule also stops
-    where a target covers fewer than ``MIN_TARGET_PIXELS`` (4) pixels. ``seen_range_m``
-    0 means "the detection range": beyond it a cell in plain view is not seen for
+    The ``point`` and ``sprite`` rules detect up to ``detect_range_m``; the ``pixels``
+    rule also stops where a target covers fewer than ``MIN_TARGET_PIXELS`` (4) pixels.
+    ``seen_range_m`` 0 means "the detection range": beyond it a cell in plain view is not seen for
     tracking, because a target standing there could not be detected, and counting it as
     seen would let the filters drain mass from where targets can be."""
     if detect_rule not in DETECT_RULES:

@@ -82,7 +82,7 @@ class EpisodeConfig:
     detect_prob: float = 0.95
     false_alarm_prob: float = 1e-3
     # the reference's game: a target is a screen-space point, detectable and seen to 1000 m
-    detect_rule: str = "point"  # sim.world.DETECT_RULES: "point" or "pixels" (physical)
+    detect_rule: str = "point"  # sensing.DETECT_RULES: point, sprite (the reference's) or pixels
     detect_range_m: float = 1000.0
     seen_range_m: float = 0.0  # cells count as seen this far; 0 = the detection range
     # tracking

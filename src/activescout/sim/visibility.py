@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from activescout.camera import SKY_DEPTH_M, Intrinsics, project_points
+from activescout.camera import SKY_DEPTH_M, Intrinsics, pose_to_matrix, project_points
 
 #: Default slack of the depth comparison (metres). A cell centre floats in the air, so it
 #: is never its own occluder; the slack only absorbs depth-buffer quantisation (24 bit,
@@ -49,6 +49,34 @@ def in_view(
         mask = (z > 0) & (u >= 0) & (u < intrinsics.width_px) & (v >= 0)
         mask &= v < intrinsics.height_px
     return mask, v[mask].astype(np.intp), u[mask].astype(np.intp), z[mask]
+
+
+def sprite_points(
+    points_m: np.ndarray, pose: np.ndarray, intrinsics: Intrinsics, size_px: int
+) -> np.ndarray:
+    """(P, size_px**2, 3): for each point, the world points its ``size_px`` square point
+    sprite stands for, one per pixel the sprite covers, at the point's own z-depth.
+
+    OpenGL draws a point of size s over the pixels whose centres lie in
+    [u - s/2, u + s/2) x [v - s/2, v + s/2), every fragment at the point's depth; a
+    fragment survives the depth test when nothing is nearer along its pixel's ray, which
+    is the line-of-sight test of the world point returned here. Points behind the camera
+    give points behind it too (no fragment of them is drawn)."""
+    u, v, z = project_points(points_m, pose, intrinsics)
+    offsets = np.arange(int(size_px)) + 0.5
+
+    def centres(c):  # (P, s): the centres of the covered pixels along one axis
+        return np.ceil(c - size_px / 2.0 - 0.5)[:, None] + offsets
+
+    uu = centres(u)[:, None, :]  # (P, 1, s) columns
+    vv = centres(v)[:, :, None]  # (P, s, 1) rows
+    z = z[:, None, None]
+    camera = np.stack(np.broadcast_arrays(
+        (uu - intrinsics.cx_px) / intrinsics.focal_px * z,
+        -(vv - intrinsics.cy_px) / intrinsics.focal_px * z,
+        -z * np.ones_like(uu)), axis=-1).reshape(len(u), -1, 3)
+    c2w = pose_to_matrix(pose)
+    return camera @ c2w[:3, :3].T + c2w[:3, 3]
 
 
 def visible_in_depth(

@@ -30,6 +30,7 @@ from activescout.sensing import (
     DEFAULT_RANGE_M,
     DEFAULT_VISIBILITY,
     DETECT_RULES,
+    SPRITE_PX,
     VISIBILITY_METHODS,
     sensing_ranges_m,
 )
@@ -39,6 +40,8 @@ from activescout.sim.shading import Sun, split_ground, sun_shaded, target_box
 from activescout.sim.visibility import (
     DEFAULT_TOLERANCE_M,
     MIN_TARGET_PIXELS,
+    in_view,
+    sprite_points,
     visible_in_depth,
     within_range,
 )
@@ -192,9 +195,10 @@ class World:
         occluder render of the ``point`` rule (default :attr:`visibility_intrinsics`,
         the renders that decide which cells are seen).
 
-        A ``point`` detection is at the target's centre, where the reference's point
-        sprite back-projects; its visibility is the test :meth:`visible_cells` applies
-        to cell centres (by :attr:`visibility`), so it needs no render of its own. A
+        A ``point`` or ``sprite`` detection is at the target's centre, where the
+        reference's point sprite back-projects. The ``point`` rule's visibility is the
+        test :meth:`visible_cells` applies to cell centres (by :attr:`visibility`), so it
+        needs no render of its own; the ``sprite`` rule's is :meth:`sprite_visible`. A
         ``pixels`` detection's position is the mean of the target's back-projected
         pixels in a segmentation render."""
         if not 0.0 <= detect_prob <= 1.0:
@@ -203,10 +207,13 @@ class World:
         n_targets = len(self.targets_m)
         if n_targets == 0:
             return []
-        if self.detect_rule == "point":
+        if self.detect_rule in ("point", "sprite"):
             draws = rng.random(n_targets) < detect_prob
-            detectable = self.visible_points(pose, self.targets_m, intrinsics,
-                                             max_range_m=self.detection_range_m)
+            if self.detect_rule == "point":
+                detectable = self.visible_points(pose, self.targets_m, intrinsics,
+                                                 max_range_m=self.detection_range_m)
+            else:
+                detectable = self.sprite_visible(pose)
             return [Detection(int(i), self.targets_m[i].copy(), 0)
                     for i in np.flatnonzero(detectable & draws)]
         seg_map = {self._city: 0}
@@ -230,6 +237,22 @@ class World:
                       int(counts[i]))
             for i in detected
         ]
+
+    def sprite_visible(self, pose: np.ndarray, size_px: int = SPRITE_PX) -> np.ndarray:
+        """(T,) bool: the targets the ``sprite`` rule can detect from one pose. The centre
+        is within the detection range and in the image (OpenGL drops a point whose
+        vertex is clipped), and some pixel of its ``size_px`` sprite at
+        :attr:`intrinsics` is in the image and in line of sight
+        (:func:`~activescout.sim.visibility.sprite_points`)."""
+        pose = self.check_poses(pose).reshape(5)
+        centre_in, *_ = in_view(self.targets_m, pose, self.intrinsics)
+        centre_in &= within_range(self.targets_m, pose, self.detection_range_m)
+        detectable = np.zeros(len(self.targets_m), dtype=bool)
+        if centre_in.any():
+            fragments = sprite_points(self.targets_m[centre_in], pose, self.intrinsics, size_px)
+            seen = self.visible_points(pose, fragments.reshape(-1, 3), self.intrinsics)
+            detectable[centre_in] = seen.reshape(len(fragments), -1).any(axis=1)
+        return detectable
 
     def visible_cells(
         self,
