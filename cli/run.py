@@ -109,10 +109,10 @@ def run(
                          "metrics.csv records all three.", "estimator")
     ),
     detect_rule: str = typer.Option(
-        None, help=noted("point (a target is a screen-space point, detectable to "
-                         "--detect-range-m), sprite (the reference's 8 px point sprite: "
-                         "also when a corner of it clears an occluder) or pixels (at least "
-                         "4 px of its box, ~640 m at 320 px).", "detect_rule")
+        None, help=noted("sprite (the reference's: a target is an 8 px point sprite, "
+                         "detectable to --detect-range-m when any pixel of it is in sight), "
+                         "point (its centre only) or pixels (at least 4 px of its box, "
+                         "~640 m at 320 px).", "detect_rule")
     ),
     detect_range_m: float = typer.Option(
         None, help=noted("Farthest detection, and by default farthest seen cell (m).",

@@ -60,7 +60,7 @@ def test_missing_config_file(tmp_path):
 def test_the_default_game_is_the_reference_protocol_with_the_principled_filter():
     c = EpisodeConfig()
     assert (c.target_policy, c.detect_rule, c.detect_range_m, c.seen_range_m) == (
-        "active", "point", 1000.0, 0.0)
+        "active", "sprite", 1000.0, 0.0)
     assert (c.motion_rule, c.estimator, c.predict_stationary) == ("mass-keeping", "mean", False)
     assert c.predict_every == 10  # the filters' spread matched to the targets' speed
     assert c.predicts and not c.override(target_policy="stationary").predicts

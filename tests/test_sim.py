@@ -33,7 +33,7 @@ TOWER = (-80.0, 60.0, -60.0, 100.0, 90.0)
 
 @pytest.fixture(scope="module")
 def world():
-    return World(box_city([WALL, NORTH_EAST, TOWER]))
+    return World(box_city([WALL, NORTH_EAST, TOWER]), detect_rule="point")
 
 
 def test_box_covers_expected_pixels_with_exact_depth(world):
@@ -160,7 +160,7 @@ def test_sprite_rule_detects_a_target_just_below_a_roof_line():
 
 def test_sprite_rule_sees_what_the_point_rule_sees_and_more():
     city = box_city([WALL, NORTH_EAST, TOWER])
-    point, sprite = World(city), World(city, detect_rule="sprite")
+    point, sprite = World(city, detect_rule="point"), World(city, detect_rule="sprite")
     rng = np.random.default_rng(3)
     targets = np.c_[rng.uniform(-150, 150, (300, 2)), np.full(300, 4.0)]
     targets = targets[~city.inside_building(targets)]

@@ -5,25 +5,27 @@ these names without loading the renderer.)
 
 Detection rules of ``World.detect`` (:data:`DETECT_RULES`):
 
-* ``point`` (default, the paper's reference code): the target is a screen-space point.
-  It is detectable when its centre is within the detection range, projects into the
-  image and is not behind a building at its pixel: the test that ``World.visible_cells``
-  applies to cell centres, so a target standing in a seen cell is detectable, which is
-  what the filters' likelihood assumes. An 8 m target at 1000 m spans 1.3 px of a
-  320 px, 90 deg image, so it needs no pixel count.
-* ``sprite`` (the reference code exactly): the point is drawn as the reference draws it,
-  a :data:`SPRITE_PX` (8) px square point sprite at the target's depth, and the target is
-  detectable when any of its fragments survives the depth test. So a target whose centre
-  is just hidden is still detected when a corner of the sprite clears a roof line or a
-  corner: within 4 px, 12 m at 600 m. From random poses that makes a target detectable
-  about 1.4x as often as its centre alone (docs/results.md). The cells the filters count
-  as seen stay 1-px points, as in the reference.
+* ``sprite`` (default, the paper's reference code): the target is a screen-space point
+  drawn as the reference draws it, a :data:`SPRITE_PX` (8) px square point sprite at the
+  target's depth, and it is detectable when any fragment of the sprite survives the
+  depth test. So a target whose centre is just hidden is still detected when a corner of
+  the sprite clears a roof line or a corner, within 4 px (12 m at 600 m). From random
+  poses that makes a target detectable about 1.4x as often as its centre alone
+  (docs/results.md, "Sensing: the sprite"). The cells the filters count as seen stay
+  1-px points, as in the reference, so the filters' likelihood is conservative: a seen
+  cell's target is always detectable, and a detection from just outside the seen cells
+  is a bonus it does not expect.
+* ``point``: the target is the sprite's centre alone. It is detectable when its centre
+  is within the detection range, projects into the image and is not behind a building at
+  its pixel: the test that ``World.visible_cells`` applies to cell centres, exactly what
+  the filters' likelihood assumes. An 8 m target at 1000 m spans 1.3 px of a 320 px,
+  90 deg image, so neither point rule asks for a pixel count.
 * ``pixels`` (physical): at least ``MIN_TARGET_PIXELS`` (4) pixels of the target's box
   survive the depth test of a segmentation pass, which limits the range to
   :func:`~activescout.sim.visibility.detection_range_m` (640 m for an 8 m box at 320 px).
 
 Ranges: ``detect_range_m`` (default :data:`DEFAULT_RANGE_M`, the reference's far plane)
-ends detections under both rules; cells count as seen up to ``seen_range_m``, by default
+ends detections under every rule; cells count as seen up to ``seen_range_m``, by default
 the detection range (:func:`sensing_ranges_m`).
 """
 
@@ -32,7 +34,7 @@ from __future__ import annotations
 from activescout.camera import Intrinsics
 
 DETECT_RULES = ("point", "sprite", "pixels")
-DEFAULT_DETECT_RULE = "point"
+DEFAULT_DETECT_RULE = "sprite"
 DEFAULT_RANGE_M = 1000.0
 #: Side of the ``sprite`` rule's point sprite, pixels of the sensor image (the reference's
 #: ``target_size``, drawn with ``ctx.point_size`` at 320 x 320 px).

@@ -19,7 +19,7 @@ from activescout.errors import UserError
 from activescout.planning.choose import CHOICE_RULES
 from activescout.planning.objectives import OBJECTIVES
 from activescout.planning.trajectory import CAMERA_SWEEPS
-from activescout.sensing import DETECT_RULES, VISIBILITY_METHODS
+from activescout.sensing import DEFAULT_DETECT_RULE, DETECT_RULES, VISIBILITY_METHODS
 from activescout.targets import TARGET_POLICIES
 from activescout.tracking import (
     DEFAULT_ESTIMATOR,
@@ -81,8 +81,8 @@ class EpisodeConfig:
     hfov_deg: float = 90.0
     detect_prob: float = 0.95
     false_alarm_prob: float = 1e-3
-    # the reference's game: a target is a screen-space point, detectable and seen to 1000 m
-    detect_rule: str = "point"  # sensing.DETECT_RULES: point, sprite (the reference's) or pixels
+    # the reference's game: a target is an 8 px point sprite, detectable and seen to 1000 m
+    detect_rule: str = DEFAULT_DETECT_RULE  # sensing.DETECT_RULES: sprite, point, pixels
     detect_range_m: float = 1000.0
     seen_range_m: float = 0.0  # cells count as seen this far; 0 = the detection range
     # tracking
