@@ -8,6 +8,7 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from activescout.cli.run import noted
 from activescout.episode.config import available_presets, load_preset
 
 
@@ -19,7 +20,7 @@ def sweep(
     ),
     seeds: str = typer.Option(None, help="Comma-separated seeds, e.g. 72,80,88."),
     target_policy: str = typer.Option(
-        None, help="Comma-separated target policies. \\[default: active]"
+        None, help=noted("Comma-separated target policies.", "target_policy")
     ),
     settings: list[str] = typer.Option(
         None, "--set", help="key=value of any run setting, for every run (repeatable)."
