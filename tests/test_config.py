@@ -75,7 +75,8 @@ def test_seen_buffer_reset_timing(rule, resets):
 
 @pytest.mark.parametrize(
     "field, value", [("motion_rule", "teleport"), ("estimator", "mode"),
-                     ("detect_rule", "psychic"), ("seen_reset", "never")]
+                     ("detect_rule", "psychic"), ("seen_reset", "never"),
+                     ("filter_sees", "everything")]
 )
 def test_unknown_names_list_the_valid_ones(field, value):
     with pytest.raises(UserError, match=f"unknown --{field.replace('_', '-')} '{value}'; "
@@ -91,3 +92,9 @@ def test_scored_views_delay():
     assert every_step.override(score_predicted=True, leg_views=4).scored_views_delay == 15
     assert c.override(score_predicted=True).scored_views_delay == 2  # motion steps: 25 / 10
     assert c.override(score_predicted=True, target_policy="stationary").scored_views_delay == 0
+
+
+def test_the_sprite_likelihood_needs_the_sprite_sensor():
+    assert EpisodeConfig(filter_sees="sprite").filter_sees == "sprite"
+    with pytest.raises(UserError, match="filter_sees=sprite needs detect_rule=sprite"):
+        EpisodeConfig(filter_sees="sprite", detect_rule="point")

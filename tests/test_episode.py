@@ -144,15 +144,18 @@ def test_reference_survey_climbs_spinning_then_turns_at_the_survey_pitch(small_c
     assert np.all(np.abs(turn[:, 4] - scene.survey_pitch_deg) <= 10.0)
 
 
-@pytest.mark.parametrize("option", [dict(hiding_model=True), dict(spare_rows="missing")])
-def test_filter_and_planner_options_change_the_run(tmp_path, small_city, tiny_config, option):
-    """The targets' own rule moves the filters (the errors change); counting the spare per
-    missing target changes the MI scores the planner records."""
+@pytest.mark.parametrize("option, table", [(dict(hiding_model=True), "errors"),
+                                           (dict(filter_sees="sprite"), "errors"),
+                                           (dict(spare_rows="missing"), "scores")])
+def test_filter_and_planner_options_change_the_run(tmp_path, small_city, tiny_config, option,
+                                                   table):
+    """The targets' own rule, and the sprite's cells in the miss update, move the filters
+    (the errors change); counting the spare per missing target changes the MI scores the
+    planner records."""
     tables = {}
     for name, extra in (("default", {}), ("option", option)):
         run_episode(tiny_config.override(**extra), tmp_path / name, city=small_city)
-        tables[name] = (pd.read_csv(tmp_path / name / "metrics.csv").filter(like="error_m_"),
-                        pd.read_csv(tmp_path / name / "planning.csv")["score"])
-    changed = tables["option"][0 if "hiding_model" in option else 1]
-    same = tables["default"][0 if "hiding_model" in option else 1]
-    assert not changed.equals(same)
+        tables[name] = {
+            "errors": pd.read_csv(tmp_path / name / "metrics.csv").filter(like="error_m_"),
+            "scores": pd.read_csv(tmp_path / name / "planning.csv")["score"]}
+    assert not tables["option"][table].equals(tables["default"][table])

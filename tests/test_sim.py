@@ -176,6 +176,21 @@ def test_sprite_rule_sees_what_the_point_rule_sees_and_more():
     assert counts[1] > counts[0]
 
 
+def test_sprite_cells_are_the_seen_cells_and_their_halo():
+    """The cells where a target's sprite is detectable: every cell whose centre is seen,
+    and more; none inside a building."""
+    city = box_city([WALL, NORTH_EAST, TOWER])
+    world = World(city, detect_rule="sprite")
+    poses = np.array([[0.0, 0.0, 30.0, 0.0, -20.0], [-120.0, 80.0, 15.0, -30.0, -10.0]])
+    seen = world.visible_cells(poses.reshape(2, 1, 5), world.intrinsics,
+                               max_range_m=world.detection_range_m)[:, 0]
+    halo = world.sprite_cells(poses)
+    assert halo.shape == seen.shape == (2, city.grid.n_cells)
+    assert not (seen & ~halo).any() and halo.sum() > seen.sum()
+    assert not halo[:, city.grid.inside_building].any()
+    np.testing.assert_array_equal(halo[1], world.sprite_cells(poses[1]))
+
+
 def test_target_behind_building_hidden_in_open_detected(pixel_world):
     # From (0, 0, 10) looking east and a little down: target 0 behind the wall, target 1
     # in the open in front of it.

@@ -34,6 +34,11 @@ from __future__ import annotations
 from activescout.camera import Intrinsics
 
 DETECT_RULES = ("point", "sprite", "pixels")
+#: Which cells the filters' miss update counts as seen (``EpisodeConfig.filter_sees``):
+#: ``point``, the cells whose 1 px point is in sight (the reference's, and the cells the
+#: targets hide from); ``sprite``, the cells where a target's sprite would be detectable,
+#: the ``sprite`` rule's own likelihood.
+FILTER_SEES = ("point", "sprite")
 DEFAULT_DETECT_RULE = "sprite"
 DEFAULT_RANGE_M = 1000.0
 #: Side of the ``sprite`` rule's point sprite, pixels of the sensor image (the reference's

@@ -19,7 +19,7 @@ from activescout.errors import UserError
 from activescout.planning.choose import CHOICE_RULES
 from activescout.planning.objectives import OBJECTIVES
 from activescout.planning.trajectory import CAMERA_SWEEPS
-from activescout.sensing import DEFAULT_DETECT_RULE, DETECT_RULES, VISIBILITY_METHODS
+from activescout.sensing import DEFAULT_DETECT_RULE, DETECT_RULES, FILTER_SEES, VISIBILITY_METHODS
 from activescout.targets import TARGET_POLICIES
 from activescout.tracking import (
     DEFAULT_ESTIMATOR,
@@ -85,6 +85,9 @@ class EpisodeConfig:
     detect_rule: str = DEFAULT_DETECT_RULE  # sensing.DETECT_RULES: sprite, point, pixels
     detect_range_m: float = 1000.0
     seen_range_m: float = 0.0  # cells count as seen this far; 0 = the detection range
+    # the cells the filters' miss update counts as seen (sensing.FILTER_SEES): "point",
+    # the 1 px cells (the reference's); "sprite", where a target's sprite is detectable
+    filter_sees: str = "point"
     # tracking
     kernel: str = DEFAULT_KERNEL
     motion_rule: str = DEFAULT_MOTION_RULE  # tracking.MOTION_RULES
@@ -163,6 +166,7 @@ class EpisodeConfig:
             ("visibility", VISIBILITY_METHODS),
             ("joint", JOINT_RULES),
             ("spare_rows", SPARE_ROWS),
+            ("filter_sees", FILTER_SEES),
         ):
             _require(
                 getattr(self, name) in valid,
@@ -174,6 +178,9 @@ class EpisodeConfig:
             f"unknown --choice {self.choice!r}; choose one of {', '.join(CHOICE_RULES)} "
             "(or leave it empty for the objective's own)",
         )
+        _require(self.filter_sees == "point" or self.detect_rule == "sprite",
+                 "filter_sees=sprite needs detect_rule=sprite: the filters would expect "
+                 "detections the sensor does not make")
         _require(self.choice_temperature > 0,
                  f"--choice-temperature must be positive, got {self.choice_temperature}")
         _require(

@@ -164,9 +164,12 @@ class Episode:
                 intrinsics=self.visibility_intrinsics,
                 max_range_m=self.world.seen_range_m,
             ).any(axis=0)
+            # what the filters' miss update counts as seen (the targets hide from `visible`)
+            filter_visible = (visible if cfg.filter_sees == "point"
+                              else self.world.sprite_cells(poses).any(axis=0))
         with timer("filter"):
             self.tracker.step(
-                visible,
+                filter_visible,
                 {d.target_index: d.position_m[:2] for d in detections},
                 predict=cfg.predicts and state.step % cfg.predict_every == 0,
                 rng=self.rng if cfg.negative_update == "reference" else None,

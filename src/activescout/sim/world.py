@@ -239,20 +239,40 @@ class World:
         ]
 
     def sprite_visible(self, pose: np.ndarray, size_px: int = SPRITE_PX) -> np.ndarray:
-        """(T,) bool: the targets the ``sprite`` rule can detect from one pose. The centre
-        is within the detection range and in the image (OpenGL drops a point whose
-        vertex is clipped), and some pixel of its ``size_px`` sprite at
-        :attr:`intrinsics` is in the image and in line of sight
+        """(T,) bool: the targets the ``sprite`` rule can detect from one pose
+        (:meth:`sprite_points_visible` of their centres)."""
+        return self.sprite_points_visible(pose, self.targets_m, size_px)
+
+    def sprite_cells(self, poses: np.ndarray, size_px: int = SPRITE_PX) -> np.ndarray:
+        """(..., N) bool over ``city.grid`` cells for poses (..., 5): the free cells where
+        a target would be detectable by the ``sprite`` rule, the likelihood of
+        ``filter_sees = "sprite"``. About 64x the line-of-sight tests of
+        :meth:`visible_cells` (15-30 ms a view on the bundled cities)."""
+        poses = self.check_poses(poses)
+        free = ~self.city.grid.inside_building
+        out = np.zeros(poses.shape[:-1] + (len(free),), dtype=bool)
+        flat = out.reshape(-1, len(free))
+        for i, pose in enumerate(poses.reshape(-1, 5)):  # a few scouts; cells vectorised
+            flat[i, free] = self.sprite_points_visible(pose, self.cell_points_m[free], size_px)
+        return out
+
+    def sprite_points_visible(self, pose: np.ndarray, points_m: np.ndarray,
+                              size_px: int = SPRITE_PX) -> np.ndarray:
+        """(M,) bool: points whose ``size_px`` point sprite at :attr:`intrinsics` the
+        sensor would see from one pose. The centre is within the detection range and in
+        the image (OpenGL drops a point whose vertex is clipped), and some pixel of the
+        sprite is in the image and in line of sight
         (:func:`~activescout.sim.visibility.sprite_points`)."""
         pose = self.check_poses(pose).reshape(5)
-        centre_in, *_ = in_view(self.targets_m, pose, self.intrinsics)
-        centre_in &= within_range(self.targets_m, pose, self.detection_range_m)
-        detectable = np.zeros(len(self.targets_m), dtype=bool)
+        points_m = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
+        centre_in, *_ = in_view(points_m, pose, self.intrinsics)
+        centre_in &= within_range(points_m, pose, self.detection_range_m)
+        visible = np.zeros(len(points_m), dtype=bool)
         if centre_in.any():
-            fragments = sprite_points(self.targets_m[centre_in], pose, self.intrinsics, size_px)
+            fragments = sprite_points(points_m[centre_in], pose, self.intrinsics, size_px)
             seen = self.visible_points(pose, fragments.reshape(-1, 3), self.intrinsics)
-            detectable[centre_in] = seen.reshape(len(fragments), -1).any(axis=1)
-        return detectable
+            visible[centre_in] = seen.reshape(len(fragments), -1).any(axis=1)
+        return visible
 
     def visible_cells(
         self,
