@@ -12,9 +12,10 @@ Detection rules of ``World.detect`` (:data:`DETECT_RULES`):
   the sprite clears a roof line or a corner, within 4 px (12 m at 600 m). From random
   poses that makes a target detectable about 1.4x as often as its centre alone
   (docs/results.md, "Sensing: the sprite"). The cells the filters count as seen stay
-  1-px points, as in the reference, so the filters' likelihood is conservative: a seen
-  cell's target is always detectable, and a detection from just outside the seen cells
-  is a bonus it does not expect.
+  1-px points by default, as in the reference, so the filters' likelihood is
+  conservative: a seen cell's target is always detectable, and a detection from just
+  outside the seen cells is a bonus it does not expect (``filter_sees = "sprite"`` gives
+  the miss update the sprite's own cells, :data:`FILTER_SEES`).
 * ``point``: the target is the sprite's centre alone. It is detectable when its centre
   is within the detection range, projects into the image and is not behind a building at
   its pixel: the test that ``World.visible_cells`` applies to cell centres, exactly what
@@ -63,9 +64,9 @@ def sensing_ranges_m(
 
     The ``point`` and ``sprite`` rules detect up to ``detect_range_m``; the ``pixels``
     rule also stops where a target covers fewer than ``MIN_TARGET_PIXELS`` (4) pixels.
-    ``seen_range_m`` 0 means "the detection range": beyond it a cell in plain view is not seen for
-    tracking, because a target standing there could not be detected, and counting it as
-    seen would let the filters drain mass from where targets can be."""
+    ``seen_range_m`` 0 means "the detection range": beyond it a cell in plain view is not
+    seen for tracking, because a target standing there could not be detected, and
+    counting it as seen would let the filters drain mass from where targets can be."""
     if detect_rule not in DETECT_RULES:
         raise ValueError(
             f"unknown detection rule {detect_rule!r}; choose one of {', '.join(DETECT_RULES)}"
