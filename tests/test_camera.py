@@ -6,6 +6,7 @@ from activescout.camera import (
     matrix_to_pose,
     pose_to_matrix,
     project_points,
+    unproject_points,
     validate_pose,
     world_rays,
     yaw_turn,
@@ -48,6 +49,20 @@ def test_projection_inverts_rays_at_depth():
     np.testing.assert_allclose(z, 12.5, atol=1e-9)
     np.testing.assert_allclose(u, np.arange(40)[None, :] + 0.5 + 0 * u, atol=1e-9)
     np.testing.assert_allclose(v, np.arange(30)[:, None] + 0.5 + 0 * v, atol=1e-9)
+
+
+def test_unproject_inverts_project_at_any_image_point():
+    intr = Intrinsics(40, 30, 70.0)
+    pose = np.array([5.0, -3.0, 20.0, 25.0, -35.0])
+    rng = np.random.default_rng(0)
+    u, v, z = rng.uniform(-5, 45, 50), rng.uniform(-5, 35, 50), rng.uniform(1, 300, 50)
+    points = unproject_points(u, v, z, pose, intr)
+    for want, got in zip((u, v, z), project_points(points, pose, intr), strict=True):
+        np.testing.assert_allclose(got, want, atol=1e-9)
+    origins, dirs = world_rays(pose, intr)  # the pixel centres' rays, scaled to z-depth
+    np.testing.assert_allclose(
+        unproject_points(np.arange(40)[None, :] + 0.5, np.arange(30)[:, None] + 0.5, 12.5,
+                         pose, intr), origins + 12.5 * dirs, atol=1e-9)
 
 
 def test_intrinsics_focal_and_validation():

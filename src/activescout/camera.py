@@ -131,15 +131,15 @@ class Intrinsics:
         """
         u = np.arange(self.width_px) + 0.5
         v = np.arange(self.height_px) + 0.5
-        uu, vv = np.meshgrid(u, v)
-        return np.stack(
-            [
-                (uu - self.cx_px) / self.focal_px,
-                -(vv - self.cy_px) / self.focal_px,
-                -np.ones_like(uu),
-            ],
-            axis=-1,
-        )
+        return self.directions_at(*np.meshgrid(u, v))
+
+    def directions_at(self, u_px: np.ndarray, v_px: np.ndarray) -> np.ndarray:
+        """Camera-frame directions (..., 3), z = -1, through image points (u, v) of any
+        shape (pixel (c, r) has its centre at (c + 0.5, r + 0.5))."""
+        u_px, v_px = np.broadcast_arrays(np.asarray(u_px, dtype=np.float64), v_px)
+        return np.stack([(u_px - self.cx_px) / self.focal_px,
+                         -(v_px - self.cy_px) / self.focal_px,
+                         -np.ones_like(u_px)], axis=-1)
 
 
 def world_rays(pose: np.ndarray, intrinsics: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
@@ -170,6 +170,16 @@ def project_points(
         u = intrinsics.cx_px + intrinsics.focal_px * points_c[..., 0] / zdepth
         v = intrinsics.cy_px - intrinsics.focal_px * points_c[..., 1] / zdepth
     return u, v, zdepth
+
+
+def unproject_points(u_px: np.ndarray, v_px: np.ndarray, zdepth_m: np.ndarray,
+                     pose: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
+    """World points (..., 3) at z-depth ``zdepth_m`` through image points (u, v): the
+    inverse of :func:`project_points` (the three broadcast together)."""
+    u_px, v_px, zdepth_m = np.broadcast_arrays(u_px, v_px, zdepth_m)
+    c2w = pose_to_matrix(pose)
+    points_c = intrinsics.directions_at(u_px, v_px) * zdepth_m[..., None]
+    return points_c @ c2w[:3, :3].T + c2w[:3, 3]
 
 
 def yaw_turn(pose: np.ndarray, n_yaws: int = 4) -> np.ndarray:

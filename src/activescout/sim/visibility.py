@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from activescout.camera import SKY_DEPTH_M, Intrinsics, pose_to_matrix, project_points
+from activescout.camera import SKY_DEPTH_M, Intrinsics, project_points, unproject_points
 
 #: Default slack of the depth comparison (metres). A cell centre floats in the air, so it
 #: is never its own occluder; the slack only absorbs depth-buffer quantisation (24 bit,
@@ -68,15 +68,9 @@ def sprite_points(
     def centres(c):  # (P, s): the centres of the covered pixels along one axis
         return np.ceil(c - size_px / 2.0 - 0.5)[:, None] + offsets
 
-    uu = centres(u)[:, None, :]  # (P, 1, s) columns
-    vv = centres(v)[:, :, None]  # (P, s, 1) rows
-    z = z[:, None, None]
-    camera = np.stack(np.broadcast_arrays(
-        (uu - intrinsics.cx_px) / intrinsics.focal_px * z,
-        -(vv - intrinsics.cy_px) / intrinsics.focal_px * z,
-        -z * np.ones_like(uu)), axis=-1).reshape(len(u), -1, 3)
-    c2w = pose_to_matrix(pose)
-    return camera @ c2w[:3, :3].T + c2w[:3, 3]
+    columns, rows = centres(u)[:, None, :], centres(v)[:, :, None]  # (P, 1, s), (P, s, 1)
+    points = unproject_points(columns, rows, z[:, None, None], pose, intrinsics)
+    return points.reshape(len(u), -1, 3)
 
 
 def visible_in_depth(
