@@ -1,3 +1,5 @@
+from types import SimpleNamespace
+
 import pytest
 
 from activescout.episode.config import EpisodeConfig, load_config_file
@@ -92,6 +94,14 @@ def test_scored_views_delay():
     assert every_step.override(score_predicted=True, leg_views=4).scored_views_delay == 15
     assert c.override(score_predicted=True).scored_views_delay == 2  # motion steps: 25 / 10
     assert c.override(score_predicted=True, target_policy="stationary").scored_views_delay == 0
+
+
+def test_cell_altitude_defaults_to_the_targets_and_is_never_negative():
+    scene = SimpleNamespace(target_altitude_m=5.0)
+    assert EpisodeConfig().cell_altitude_for(scene) == scene.target_altitude_m
+    assert EpisodeConfig(cell_altitude_m=1.0).cell_altitude_for(scene) == 1.0
+    with pytest.raises(UserError, match="--cell-altitude-m must be >= 0"):
+        EpisodeConfig(cell_altitude_m=-1.0)
 
 
 def test_the_sprite_likelihood_needs_the_sprite_sensor():

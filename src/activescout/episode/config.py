@@ -88,6 +88,10 @@ class EpisodeConfig:
     # the cells the filters' miss update counts as seen (sensing.FILTER_SEES): "point",
     # the 1 px cells (the reference's); "sprite", where a target's sprite is detectable
     filter_sees: str = "point"
+    # height of the cell points whose line of sight decides what a view sees (the seen
+    # cells, the scout's scoring); 0 = the targets' altitude. The reference's grid points
+    # stand at its z_min, 1 m, on every map (philly_cc's targets at 5 m)
+    cell_altitude_m: float = 0.0
     # tracking
     kernel: str = DEFAULT_KERNEL
     motion_rule: str = DEFAULT_MOTION_RULE  # tracking.MOTION_RULES
@@ -181,6 +185,9 @@ class EpisodeConfig:
         _require(self.filter_sees == "point" or self.detect_rule == "sprite",
                  "filter_sees=sprite needs detect_rule=sprite: the filters would expect "
                  "detections the sensor does not make")
+        _require(self.cell_altitude_m >= 0,
+                 f"--cell-altitude-m must be >= 0 (0: the targets' altitude), got "
+                 f"{self.cell_altitude_m}")
         _require(self.choice_temperature > 0,
                  f"--choice-temperature must be positive, got {self.choice_temperature}")
         _require(
@@ -303,6 +310,10 @@ class EpisodeConfig:
     def camera_intrinsics(self) -> Intrinsics:
         """The scout camera's: what it renders and records."""
         return Intrinsics(self.width_px, self.height_px, self.hfov_deg)
+
+    def cell_altitude_for(self, scene) -> float:
+        """Height (m) of the cell points views are tested against in ``scene``."""
+        return self.cell_altitude_m or scene.target_altitude_m
 
     def visibility_intrinsics(self, simulator_default: Intrinsics) -> Intrinsics:
         """Of the depth renders that decide which cells a view sees (detections, seen
