@@ -13,6 +13,7 @@
     python bench/bench_nerf.py --part kernels --threads 1     # CPU kernels vs torch
     python bench/bench_nerf.py --part episode                 # a growing buffer vs the survey
     python bench/bench_nerf.py --part step    # a planning step's other parts, old vs new
+    python bench/bench_nerf.py --part mlp     # the MLP alone: precision, width, compile
 
 Throughput: the same survey images, sampler, renderer, loss and MLP (2 x 128) for each
 encoding; the baseline is a pure-torch hash grid (a Python loop over 16 levels and 8
@@ -36,6 +37,10 @@ Step: a planning step's work besides training (marking the new images in the occ
 grid, the PSNR, scene scoring, visibility, the snapshot) through the torch paths and
 the PSNR on 1024 pixels against the default (the grid kernels, PSNR on 256), with a
 check that both give the same results (see step_part).
+MLP: the field's MLP alone, forward and backward on one member's training batch (the
+rays' samples and the free-space points, as one step evaluates them), in one thread's
+CPU time, for fp32 and bf16 at the profile's width and narrower, and compiled
+(torch.compile of the MLP only), against the profile's MLP in fp32 (see mlp_part).
 Quality: phase 1 trains on the 30-image survey (camera at 150 m, a full yaw turn, pitch
 around -45 deg), phase 2 adds more views; after each phase (and at a few times inside
 it) the PSNR of the ensemble-mean colour on the 20 most recent images,
@@ -57,6 +62,7 @@ from activescout.camera import Intrinsics
 from activescout.episode.survey import free_position_near, survey_poses
 from activescout.nerf import NerfEnsemble, city_scene_box, get_profile, precision
 from activescout.nerf.config import with_precision
+from activescout.nerf.field import Field
 
 
 def survey(city, rng: np.random.Generator, n: int = 30) -> np.ndarray:
@@ -374,6 +380,102 @@ def belief_psnr_pixels() -> int:
     return PSNR_PIXELS
 
 
+def mlp_part(city, world, args) -> None:
+    """The MLP's cost, variant by variant, and its share of the whole training step, on
+    one thread (an episode trains each member on a thread of its own). Rows are
+    interleaved round by round and timed in the thread's CPU time, so other jobs on the
+    cores stretch none of them."""
+    from torch import nn
+
+    from activescout.belief.factory import nerf_belief
+    from activescout.episode.config import EpisodeConfig
+
+    cfg = get_profile(args.profile)
+    tc, sc = cfg.trainer, cfg.sampler
+    points = tc.rays_per_batch * (sc.surface_samples + sc.free_samples) + (
+        tc.free_space_points if tc.free_space_weight > 0 else 0)
+    generator = torch.Generator().manual_seed(args.seed)
+    lo, hi = np.zeros(3), np.array([64.0, 64.0, 32.0])
+    in_dim = Field(lo, hi, cfg.encoding, cfg.field, generator).encoding.out_dim
+    features = torch.rand(points, in_dim, generator=generator, requires_grad=True)
+    width, layers = cfg.field.hidden_width, cfg.field.hidden_layers
+
+    def mlp(hidden: int) -> nn.Module:
+        dims = [in_dim] + [hidden] * layers
+        parts = [m for a, b in zip(dims[:-1], dims[1:], strict=True)
+                 for m in (nn.Linear(a, b), nn.ReLU())]
+        return nn.Sequential(*parts, nn.Linear(dims[-1], 4))
+
+    def step(module: nn.Module, bf16: bool):
+        def run() -> None:
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+                raw = module(features)
+            raw.float().square().mean().backward()
+        return run
+
+    variants = {f"{layers} x {w}, {p}": step(mlp(w), p == "bf16")
+                for w in dict.fromkeys((width, width * 3 // 4, width // 2))
+                for p in ("fp32", "bf16")}
+    survey_images = capture(world, survey(city, np.random.default_rng(args.seed)))
+    steps = {}
+    for p in ("fp32", "bf16"):
+        config = EpisodeConfig(map=city.name, policy="nerf-mi", nerf_profile=args.profile,
+                               precision=p, device="cpu", seed=args.seed)
+        nerf = nerf_belief(config, city).nerf
+        for rgb, depth, pose in survey_images:
+            nerf.observe(rgb, depth, pose)
+        # 16 steps a call: each pays one occupancy refresh, as a step does on average
+        steps[f"whole step, {p}"] = (lambda nerf=nerf: nerf.train(16)), nerf.members * 16
+    try:
+        compiled = torch.compile(mlp(width))
+        variants[f"{layers} x {width}, fp32, compiled"] = step(compiled, False)
+        variants[f"{layers} x {width}, bf16, compiled"] = step(compiled, True)
+    except Exception as exc:  # noqa: BLE001 - no compiler here: say so, keep the rest
+        print(f"torch.compile unavailable: {type(exc).__name__}: {exc}")
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        for name, run in list(variants.items()):
+            try:
+                for _ in range(3):  # warm-up (and compilation)
+                    run()
+            except Exception as exc:  # noqa: BLE001
+                print(f"{name}: failed ({type(exc).__name__}: {exc}), left out")
+                del variants[name]
+        for run, _ in steps.values():
+            run()
+        best = {name: float("inf") for name in (*variants, *steps)}
+        for _ in range(args.rounds):
+            for name, run in variants.items():
+                best[name] = min(best[name], _thread_ms(run, 5))
+            for name, (run, member_steps) in steps.items():  # per member, as the MLP rows
+                best[name] = min(best[name], _thread_ms(run, 1) / member_steps)
+    finally:
+        torch.set_num_threads(threads)
+    print(f"\n== MLP forward + backward, {args.profile} ({in_dim} features in), {points} "
+          f"points (one member's step), one thread, best of {args.rounds} rounds of 5, "
+          f"thread CPU time; CPU {precision.cpu_info()['model']}, flags "
+          f"{' '.join(precision.cpu_info()['flags'])} ==")
+    base = best[f"{layers} x {width}, fp32"]
+    for name, ms in best.items():
+        if name not in steps:
+            print(f"  {name:28s} {ms:8.2f} ms  {base / ms:5.2f}x the {layers} x {width} fp32 MLP")
+    narrow = f"{layers} x {width // 2}"
+    for p in ("fp32", "bf16"):
+        whole, mlp_ms = best[f"whole step, {p}"], best[f"{layers} x {width}, {p}"]
+        print(f"  {p}: a member's whole training step (the survey's) {whole:.2f} ms, its MLP "
+              f"{mlp_ms / whole:.0%} of it; with the {narrow} MLP the step would cost "
+              f"{whole / (whole - mlp_ms + best[f'{narrow}, {p}']):.2f}x less")
+
+
+def _thread_ms(run, repeats: int) -> float:
+    """ms of this thread's CPU time per call of ``run``."""
+    t0 = time.thread_time()
+    for _ in range(repeats):
+        run()
+    return (time.thread_time() - t0) / repeats * 1e3
+
+
 def occupancy(city, images, device: str) -> None:
     """Seen-space marking: the lattice of ~80 x 80 rays per image (cpu-fast) against
     marching every pixel's ray (the baseline), on the same survey images."""
@@ -531,7 +633,7 @@ def quality(city, world, rng, args) -> None:
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--part", choices=["all", "throughput", "quality", "occupancy", "kernels",
-                                       "episode", "step"],
+                                       "episode", "step", "mlp"],
                     default="all")
     ap.add_argument("--map", default="philly_cc")
     ap.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
@@ -605,6 +707,8 @@ def main(argv: list[str] | None = None) -> None:
         episode_part(city, World(city, Intrinsics(320, 320, cfg.hfov_deg)), args)
     if args.part == "step":
         step_part(city, World(city, Intrinsics(320, 320, cfg.hfov_deg)), args)
+    if args.part == "mlp":
+        mlp_part(city, world, args)
 
 
 if __name__ == "__main__":
