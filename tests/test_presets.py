@@ -32,6 +32,7 @@ REFERENCE_FIELDS = {
     "objective_score": "reference",
     "seen_reset": "reference",
     "predict_every": 1,
+    "cell_altitude_m": 1.0,
 }
 
 
