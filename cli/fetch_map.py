@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 import typer
 from rich.console import Console
 
+from activescout.cli.notes import default_note
 from activescout.errors import UserError
 from activescout.maps.bbox import MAX_AREA_KM2, parse_bbox, parse_origin
 
@@ -51,12 +52,12 @@ def fetch_map(
     osm_file: Path = typer.Option(None, "--osm-file", help="Local .osm or .osm.pbf extract."),
     name_opt: str = typer.Option(None, "--name", help="Name of the map to build (maps/NAME/)."),
     origin: str = typer.Option(None, "--origin", help="Map origin LAT,LON in degrees. "
-                               "\\[default: the centre of the data]"),
+                               + default_note("the centre of the data")),
     bbox: str = typer.Option(None, "--bbox", help="Download the buildings in SOUTH,WEST,NORTH,"
                              "EAST (degrees) from the Overpass API."),
-    overpass_url: str = typer.Option(None, "--overpass-url", help="Overpass API endpoint. "
-                                     "\\[default: $ACTIVESCOUT_OVERPASS_URL, else "
-                                     "overpass-api.de]"),
+    overpass_url: str = typer.Option(
+        None, "--overpass-url", help="Overpass API endpoint. "
+        + default_note("$ACTIVESCOUT_OVERPASS_URL, else overpass-api.de")),
     max_area_km2: float = typer.Option(MAX_AREA_KM2, "--max-area-km2",
                                        help="Largest --bbox area accepted (km^2)."),
     force: bool = typer.Option(False, "--force", help="Rebuild a map that already exists."),

@@ -52,7 +52,7 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
     # Help texts are rich markup (typer's default with rich installed; said here because
-    # every command's texts depend on it): a literal bracket is escaped, "\\[default: 4]",
+    # every command's texts depend on it): a literal bracket is escaped, as cli/notes.py does,
     # or rich reads it as a style tag and drops it.
     rich_markup_mode="rich",
 )

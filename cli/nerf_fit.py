@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import typer
 
+from activescout.cli.notes import default_note
 from activescout.errors import UserError
 
 
@@ -16,7 +17,8 @@ def nerf_fit(
     map_name: str = typer.Option("philly_cc", "--map", help="Bundled or built map."),
     images: int = typer.Option(30, "--images", min=1, help="Survey images to train on."),
     steps: int = typer.Option(None, "--steps", min=0,
-                              help="Training steps. \\[default: the profile's steps per phase]"),
+                              help="Training steps. "
+                              + default_note("the profile's steps per phase")),
     profile: str = typer.Option("cpu-fast", "--profile", help="cpu-fast, cpu-fine, paper or tiny."),
     out: Path = typer.Option(Path("runs/nerf-fit"), "--out", help="Folder for PNGs + model."),
     device: str = typer.Option("cpu", "--device", help="cpu or cuda."),

@@ -10,13 +10,15 @@ import typer
 from rich.console import Console
 from rich.markdown import Markdown
 
+from activescout.cli.notes import default_note
+
 
 def report(
     run_dirs: list[Path] = typer.Argument(
         ..., help="Run folders, or folders holding runs (searched recursively)."
     ),
     out: Path = typer.Option(
-        None, "--out", help="Output folder. \\[default: report/ inside the first RUN_DIR]"
+        None, "--out", help="Output folder. " + default_note("report/ inside the first RUN_DIR")
     ),
     compare_paper: bool = typer.Option(
         False, "--compare-paper", help="Add the paper's Table II numbers next to ours."

@@ -8,6 +8,7 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from activescout.cli.notes import default_note
 from activescout.episode.config import (
     SCOUT_POLICIES,
     EpisodeConfig,
@@ -28,7 +29,7 @@ def noted(text: str, field: str, means: dict | None = None) -> str:
     (``{0: "the profile's"}``). The bracket is escaped: help texts are rich markup
     (cli.main)."""
     value = getattr(DEFAULTS, field)
-    return f"{text} \\[default: {(means or {}).get(value, shown(value))}]"
+    return f"{text} {default_note((means or {}).get(value, shown(value)))}"
 
 
 def shown(value: object) -> str:
@@ -126,7 +127,7 @@ def run(
         None, "--config", help="TOML/JSON file of config values; flags override it."
     ),
     run_dir: Path = typer.Option(
-        None, help="Run folder. \\[default: runs/MAP-POLICY-TARGETS-sSEED-TIME]"
+        None, help="Run folder. " + default_note("runs/MAP-POLICY-TARGETS-sSEED-TIME")
     ),
     nerf_steps: int = typer.Option(
         None,
@@ -157,7 +158,7 @@ def run(
     live_address: str = typer.Option(
         None,
         help="Rerun viewer to stream to, e.g. rerun+http://127.0.0.1:9876/proxy "
-        "\\[default: spawn one]",
+        + default_note("spawn one"),
     ),
 ) -> None:
     """Simulate one episode: survey, then planning steps of control steps, all recorded."""

@@ -8,6 +8,7 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from activescout.cli.notes import default_note
 from activescout.cli.run import noted
 from activescout.episode.config import available_presets, load_preset
 
@@ -39,11 +40,11 @@ def sweep(
     ),
     executor: str = typer.Option("local", help="local (processes), ray, or inline."),
     workers: int = typer.Option(
-        None, help="Local worker processes. \\[default: one per core]", min=1
+        None, help="Local worker processes. " + default_note("one per core"), min=1
     ),
     ray_address: str = typer.Option(
         None, help="Ray cluster address: auto, HOST:6379 or ray://HOST:10001. "
-        "\\[default: start a local instance]"
+        + default_note("start a local instance")
     ),
     report: bool = typer.Option(True, "--report/--no-report", help="Report on the sweep."),
 ) -> None:

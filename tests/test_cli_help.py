@@ -164,3 +164,22 @@ def test_render_help_shows_the_cameras_defaults():
     for option, value in [("--width", camera.width_px), ("--height", camera.height_px),
                           ("--fov", camera.hfov_deg)]:
         assert rows[option].endswith(f"[default: {value}]"), rows[option]
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_notes_read_plain_without_rich(command):
+    """With ``TYPER_USE_RICH=0`` typer prints help texts as written: the notes carry no
+    rich escape (cli/notes.py), and still show."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "TYPER_USE_RICH": "0", "COLUMNS": "200"}
+    done = subprocess.run(
+        [sys.executable, "-c", "from activescout.cli.main import main; main()", command,
+         "--help"], capture_output=True, text=True, env=env, timeout=120)
+    assert done.returncode == 0, done.stderr
+    text = "".join(done.stdout.split())  # click wraps long words at hyphens, too
+    assert "\\[" not in text
+    for note in written_notes(command):
+        assert "".join(note.split()) in text
