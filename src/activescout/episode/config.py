@@ -10,6 +10,7 @@ import json
 import tomllib
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -30,6 +31,9 @@ from activescout.tracking import (
     MOTION_RULES,
     NEGATIVE_UPDATES,
 )
+
+if TYPE_CHECKING:
+    from activescout.maps.scene import SceneParams
 
 #: Scout policies: ``BELIEF-OBJECTIVE``, the belief it plans with (gt: the known map,
 #: nerf: the online NeRF) and its objective (planning.objectives.OBJECTIVES).
@@ -311,7 +315,7 @@ class EpisodeConfig:
         """The scout camera's: what it renders and records."""
         return Intrinsics(self.width_px, self.height_px, self.hfov_deg)
 
-    def cell_altitude_for(self, scene) -> float:
+    def cell_altitude_for(self, scene: SceneParams) -> float:
         """Height (m) of the cell points views are tested against in ``scene``."""
         return self.cell_altitude_m or scene.target_altitude_m
 
