@@ -395,16 +395,15 @@ def mlp_part(city, world, args) -> None:
     points = tc.rays_per_batch * (sc.surface_samples + sc.free_samples) + (
         tc.free_space_points if tc.free_space_weight > 0 else 0)
     generator = torch.Generator().manual_seed(args.seed)
-    lo, hi = np.zeros(3), np.array([64.0, 64.0, 32.0])
-    in_dim = Field(lo, hi, cfg.encoding, cfg.field, generator).encoding.out_dim
-    features = torch.rand(points, in_dim, generator=generator, requires_grad=True)
     width, layers = cfg.field.hidden_width, cfg.field.hidden_layers
 
-    def mlp(hidden: int) -> nn.Module:
-        dims = [in_dim] + [hidden] * layers
-        parts = [m for a, b in zip(dims[:-1], dims[1:], strict=True)
-                 for m in (nn.Linear(a, b), nn.ReLU())]
-        return nn.Sequential(*parts, nn.Linear(dims[-1], 4))
+    def mlp(hidden: int) -> nn.Module:  # the field's own MLP, at another width
+        field_cfg = dataclasses.replace(cfg.field, hidden_width=hidden)
+        return Field(np.zeros(3), np.array([64.0, 64.0, 32.0]), cfg.encoding, field_cfg,
+                     generator).mlp
+
+    in_dim = mlp(width)[0].in_features
+    features = torch.rand(points, in_dim, generator=generator, requires_grad=True)
 
     def step(module: nn.Module, bf16: bool):
         def run() -> None:
@@ -452,10 +451,10 @@ def mlp_part(city, world, args) -> None:
                 best[name] = min(best[name], _thread_ms(run, 1) / member_steps)
     finally:
         torch.set_num_threads(threads)
+    cpu = precision.cpu_info()
     print(f"\n== MLP forward + backward, {args.profile} ({in_dim} features in), {points} "
           f"points (one member's step), one thread, best of {args.rounds} rounds of 5, "
-          f"thread CPU time; CPU {precision.cpu_info()['model']}, flags "
-          f"{' '.join(precision.cpu_info()['flags'])} ==")
+          f"thread CPU time; CPU {cpu['model']}, flags {' '.join(cpu['flags'])} ==")
     base = best[f"{layers} x {width}, fp32"]
     for name, ms in best.items():
         if name not in steps:

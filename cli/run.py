@@ -26,8 +26,7 @@ DEFAULTS = EpisodeConfig()
 def noted(text: str, field: str, means: dict | None = None) -> str:
     """``text`` and the ``[default: X]`` note of the config field an option sets: the
     field's value in `EpisodeConfig`, or what ``means`` says that value stands for
-    (``{0: "the profile's"}``). The bracket is escaped: help texts are rich markup
-    (cli.main)."""
+    (``{0: "the profile's"}``), written by :func:`cli.notes.default_note`."""
     value = getattr(DEFAULTS, field)
     return f"{text} {default_note((means or {}).get(value, shown(value)))}"
 
