@@ -1,9 +1,8 @@
-from types import SimpleNamespace
-
 import pytest
 
 from activescout.episode.config import EpisodeConfig, load_config_file
 from activescout.errors import UserError
+from activescout.maps.store import bundled_scenes
 
 
 def test_defaults_follow_the_paper():
@@ -97,9 +96,10 @@ def test_scored_views_delay():
 
 
 def test_cell_altitude_defaults_to_the_targets_and_is_never_negative():
-    scene = SimpleNamespace(target_altitude_m=5.0)
-    assert EpisodeConfig().cell_altitude_for(scene) == scene.target_altitude_m
-    assert EpisodeConfig(cell_altitude_m=1.0).cell_altitude_for(scene) == 1.0
+
+    scene = bundled_scenes()["philly_cc"]  # targets at 5 m
+    assert scene.cell_altitude(EpisodeConfig().cell_altitude_m) == scene.target_altitude_m
+    assert scene.cell_altitude(EpisodeConfig(cell_altitude_m=1.0).cell_altitude_m) == 1.0
     with pytest.raises(UserError, match="--cell-altitude-m must be >= 0"):
         EpisodeConfig(cell_altitude_m=-1.0)
 

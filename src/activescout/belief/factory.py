@@ -67,7 +67,7 @@ def nerf_belief(config: EpisodeConfig, city: CityMap,
         detection_range_m=seen_range_m,
         visibility=config.visibility,
         psnr_pixels=config.psnr_pixels,
-        cell_altitude_m=config.cell_altitude_for(city.scene),
+        cell_altitude_m=config.cell_altitude_m,
     )
 
 

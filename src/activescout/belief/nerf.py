@@ -74,7 +74,7 @@ class NerfBelief(SceneBelief):
         detection_range_m: float = np.inf,
         visibility: str = DEFAULT_VISIBILITY,
         psnr_pixels: int = PSNR_PIXELS,
-        cell_altitude_m: float | None = None,
+        cell_altitude_m: float = 0.0,
     ) -> None:
         if visibility not in VISIBILITY_METHODS:
             raise ValueError(f"unknown visibility {visibility!r}; choose one of "
@@ -90,8 +90,7 @@ class NerfBelief(SceneBelief):
         self.psnr_pixels = int(psnr_pixels)  # 0: no PSNR (NaN in the metrics)
         self.snapshot_intrinsics = snapshot_intrinsics or scoring_intrinsics
         self.detection_range_m = detection_range_m
-        self.cell_points_m = grid.points_at(
-            scene.target_altitude_m if cell_altitude_m is None else cell_altitude_m)
+        self.cell_points_m = grid.points_at(scene.cell_altitude(cell_altitude_m))
 
     # -- learning ---------------------------------------------------------------------
     def observe(self, rgb: np.ndarray, depth_m: np.ndarray, pose: np.ndarray) -> None:

@@ -10,7 +10,6 @@ import json
 import tomllib
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -31,9 +30,6 @@ from activescout.tracking import (
     MOTION_RULES,
     NEGATIVE_UPDATES,
 )
-
-if TYPE_CHECKING:
-    from activescout.maps.scene import SceneParams
 
 #: Scout policies: ``BELIEF-OBJECTIVE``, the belief it plans with (gt: the known map,
 #: nerf: the online NeRF) and its objective (planning.objectives.OBJECTIVES).
@@ -314,10 +310,6 @@ class EpisodeConfig:
     def camera_intrinsics(self) -> Intrinsics:
         """The scout camera's: what it renders and records."""
         return Intrinsics(self.width_px, self.height_px, self.hfov_deg)
-
-    def cell_altitude_for(self, scene: SceneParams) -> float:
-        """Height (m) of the cell points views are tested against in ``scene``."""
-        return self.cell_altitude_m or scene.target_altitude_m
 
     def visibility_intrinsics(self, simulator_default: Intrinsics) -> Intrinsics:
         """Of the depth renders that decide which cells a view sees (detections, seen

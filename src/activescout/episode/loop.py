@@ -325,7 +325,7 @@ def world_for(config: EpisodeConfig, city: CityMap) -> World:
         detect_range_m=config.detect_range_m,
         seen_range_m=config.seen_range_m,
         visibility=config.visibility,
-        cell_altitude_m=config.cell_altitude_for(city.scene),
+        cell_altitude_m=config.cell_altitude_m,
     )
 
 

@@ -44,6 +44,11 @@ class SceneParams:
                 f"(0, altitude cap {self.altitude_cap_m}]"
             )
 
+    def cell_altitude(self, override_m: float = 0.0) -> float:
+        """Height (m) of the filter-cell points whose line of sight makes a cell seen:
+        ``override_m`` where it is set (> 0), else the targets' altitude."""
+        return override_m or self.target_altitude_m
+
     @property
     def cell_size_m(self) -> tuple[float, float]:
         (x0, x1), (y0, y1), (nx, ny) = self.grid_x_m, self.grid_y_m, self.grid_cells

@@ -88,7 +88,7 @@ class World:
         detect_range_m: float = DEFAULT_RANGE_M,
         seen_range_m: float = 0.0,
         visibility: str = DEFAULT_VISIBILITY,
-        cell_altitude_m: float | None = None,
+        cell_altitude_m: float = 0.0,
     ):
         self.city = city
         #: Default method of :meth:`visible_cells` (one of
@@ -128,10 +128,9 @@ class World:
         self._camera_node = self.scene.add(self._camera, pose=np.eye(4), name="camera")
         self._target_nodes: list[pyrender.Node] = []
         self.targets_m = np.zeros((0, 3))
-        #: Filter cell centres lifted to ``cell_altitude_m`` (default: the targets'
-        #: altitude): the points whose line of sight makes a cell seen.
-        self.cell_points_m = city.grid.points_at(
-            city.scene.target_altitude_m if cell_altitude_m is None else cell_altitude_m)
+        #: Filter cell centres lifted to the scene's cell altitude (``cell_altitude_m``
+        #: where set, else the targets'): the points whose line of sight makes a cell seen.
+        self.cell_points_m = city.grid.points_at(city.scene.cell_altitude(cell_altitude_m))
         self.detect_rule = detect_rule
         #: Farthest range at which the sensor camera can detect a target, and at which a
         #: cell counts as seen (metres); see :func:`sensing_ranges_m`.
