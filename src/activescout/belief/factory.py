@@ -31,7 +31,7 @@ def make_belief(config: EpisodeConfig, world: World,
     own steps per phase)."""
     if not config.uses_nerf:
         visibility = config.visibility_intrinsics(world.visibility_intrinsics)
-        return GroundTruthMap(world, visibility, config.n_yaws)
+        return GroundTruthMap(world, visibility, config.n_yaws, sees=config.planner_sees)
     return nerf_belief(config, world.city, continues)
 
 

@@ -13,13 +13,19 @@ CLEARANCE_M = 5.0  # keep planned flight this far above rooftops and the ground
 class GroundTruthMap(SceneBelief):
     name = "gt"
 
-    def __init__(self, world, visibility_intrinsics: Intrinsics, n_yaws: int = 4) -> None:
+    def __init__(self, world, visibility_intrinsics: Intrinsics, n_yaws: int = 4,
+                 sees: str = "point") -> None:
         self.world = world
         self.visibility_intrinsics = visibility_intrinsics
         self.n_yaws = n_yaws
+        #: "point": a cell is seen when its 1 px point is; "sprite": when a target's
+        #: sprite there would be detectable (sensing.FILTER_SEES)
+        self.sees = sees
 
     def visible_cells_turn(self, poses: np.ndarray) -> np.ndarray:
         # by the world's visibility method: the height field unless told "render"
+        if self.sees == "sprite":
+            return self.world.sprite_cells(poses, n_yaws=self.n_yaws).astype(np.float64)
         visible = self.world.visible_cells_turn(
             poses,
             n_yaws=self.n_yaws,

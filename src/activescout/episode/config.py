@@ -88,6 +88,10 @@ class EpisodeConfig:
     # the cells the filters' miss update counts as seen (sensing.FILTER_SEES): "point",
     # the 1 px cells (the reference's); "sprite", where a target's sprite is detectable
     filter_sees: str = "point"
+    # the cells the planner scores a candidate as seeing (sensing.FILTER_SEES), gt-*
+    # policies: "point", the 1 px cells; "sprite", the sensor's own (filter_sees=sprite
+    # with it: the filters and the planner share one likelihood)
+    planner_sees: str = "point"
     # height of the cell points whose line of sight decides what a view sees (the seen
     # cells, the scout's scoring); 0 = the targets' altitude. The reference's grid points
     # stand at its z_min, 1 m, on every map (philly_cc's targets at 5 m)
@@ -171,6 +175,7 @@ class EpisodeConfig:
             ("joint", JOINT_RULES),
             ("spare_rows", SPARE_ROWS),
             ("filter_sees", FILTER_SEES),
+            ("planner_sees", FILTER_SEES),
         ):
             _require(
                 getattr(self, name) in valid,
@@ -185,6 +190,12 @@ class EpisodeConfig:
         _require(self.filter_sees == "point" or self.detect_rule == "sprite",
                  "filter_sees=sprite needs detect_rule=sprite: the filters would expect "
                  "detections the sensor does not make")
+        _require(self.planner_sees == "point" or self.detect_rule == "sprite",
+                 "planner_sees=sprite needs detect_rule=sprite: the planner would score "
+                 "detections the sensor does not make")
+        _require(self.planner_sees == "point" or not self.uses_nerf,
+                 f"planner_sees=sprite needs a gt-* policy, got {self.policy!r}: the NeRF "
+                 "belief's visibility has the 1 px rule only")
         _require(self.cell_altitude_m >= 0,
                  f"--cell-altitude-m must be >= 0 (0: the targets' altitude), got "
                  f"{self.cell_altitude_m}")

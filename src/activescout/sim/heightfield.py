@@ -105,6 +105,104 @@ class HeightFieldVisibility:
                      float(tolerance_m), out)
         return out
 
+    def sprite_visible(
+        self,
+        poses: np.ndarray,
+        points_m: np.ndarray,
+        intrinsics: Intrinsics,
+        size_px: int,
+        max_range_m: float = np.inf,
+        tolerance_m: float = 0.0,
+    ) -> np.ndarray:
+        """(P, N) bool for poses (P, Y, 5) at one position per row and points (N, 3):
+        from some heading, a ``size_px`` point sprite drawn at the point would leave a
+        fragment on the image: its centre is in the image and in range, and the segment
+        from the camera to the world point behind some pixel the sprite covers (at the
+        point's own z-depth, as :func:`activescout.sim.visibility.sprite_points` puts
+        it) is clear. The centre is tried first, so a point in plain sight costs one
+        line-of-sight test, a hidden one up to ``size_px**2``."""
+        poses = np.asarray(poses, dtype=np.float64)
+        if poses.ndim != 3 or poses.shape[-1] != 5:
+            raise ValueError(f"poses must have shape (P, Y, 5), got {poses.shape}")
+        rotations = np.ascontiguousarray(pose_to_matrix(poses)[..., :3, :3])
+        positions = np.ascontiguousarray(poses[:, 0, :3])
+        points_m = np.ascontiguousarray(points_m, dtype=np.float64).reshape(-1, 3)
+        x0, y0 = self.heights.origin_m
+        rx, ry = self._resolution_xy
+        camera = np.array([intrinsics.focal_px, intrinsics.cx_px, intrinsics.cy_px,
+                           intrinsics.width_px, intrinsics.height_px], dtype=np.float64)
+        out = np.zeros((len(positions), len(points_m)), dtype=bool)
+        if len(positions) and len(points_m):
+            _sprite_visible(self._top, self._blocks, self.block, float(x0), float(y0),
+                            float(rx), float(ry), positions, rotations, points_m, camera,
+                            int(size_px), float(max_range_m), float(tolerance_m), out)
+        return out
+
+
+@njit(parallel=True, **_FLAGS)
+def _sprite_visible(top, blocks, block, x0, y0, rx, ry, positions, rotations, points,
+                    camera, size_px, max_range, tolerance, out):
+    """``out[p, n]``: some fragment of point n's sprite is in sight from a heading of
+    position p (the geometry of ``visibility.sprite_points``)."""
+    focal, cx, cy, width, height = camera[0], camera[1], camera[2], camera[3], camera[4]
+    for p in prange(positions.shape[0]):
+        ax, ay, az = positions[p, 0], positions[p, 1], positions[p, 2]
+        for n in range(points.shape[0]):
+            bx, by, bz = points[n, 0], points[n, 1], points[n, 2]
+            dist = np.sqrt((bx - ax) ** 2 + (by - ay) ** 2 + (bz - az) ** 2)
+            if dist > max_range:
+                continue
+            if _line_clear(top, blocks, block, x0, y0, rx, ry, bx, by, bz, ax, ay, az,
+                           dist, tolerance):
+                if _in_any_view(rotations[p], bx - ax, by - ay, bz - az, focal, cx, cy,
+                                width, height):
+                    out[p, n] = True
+                continue
+            for y in range(rotations.shape[1]):
+                if _fragment_clear(top, blocks, block, x0, y0, rx, ry, rotations[p, y],
+                                   ax, ay, az, bx, by, bz, focal, cx, cy, width, height,
+                                   size_px, tolerance):
+                    out[p, n] = True
+                    break
+
+
+@njit(**_FLAGS)
+def _fragment_clear(top, blocks, block, x0, y0, rx, ry, r, ax, ay, az, bx, by, bz, focal,
+                    cx, cy, width, height, size_px, tolerance):
+    """Some pixel of point b's sprite, seen from camera a with rotation r, is in the
+    image and in sight (the centre in the image too, or OpenGL drops the point)."""
+    dx, dy, dz = bx - ax, by - ay, bz - az
+    xc = dx * r[0, 0] + dy * r[1, 0] + dz * r[2, 0]
+    yc = dx * r[0, 1] + dy * r[1, 1] + dz * r[2, 1]
+    z = -(dx * r[0, 2] + dy * r[1, 2] + dz * r[2, 2])
+    if z <= 0.0:
+        return False
+    u = cx + focal * xc / z
+    v = cy - focal * yc / z
+    if not (0.0 <= u < width and 0.0 <= v < height):
+        return False
+    col0 = np.ceil(u - size_px / 2.0 - 0.5)
+    row0 = np.ceil(v - size_px / 2.0 - 0.5)
+    for i in range(size_px):
+        pv = row0 + i + 0.5
+        if pv < 0.0 or pv >= height:
+            continue
+        for j in range(size_px):
+            pu = col0 + j + 0.5
+            if pu < 0.0 or pu >= width:
+                continue
+            # the world point behind pixel (pu, pv) at the sprite's z-depth
+            fx = (pu - cx) / focal * z
+            fy = -(pv - cy) / focal * z
+            wx = ax + r[0, 0] * fx + r[0, 1] * fy - r[0, 2] * z
+            wy = ay + r[1, 0] * fx + r[1, 1] * fy - r[1, 2] * z
+            wz = az + r[2, 0] * fx + r[2, 1] * fy - r[2, 2] * z
+            d = np.sqrt((wx - ax) ** 2 + (wy - ay) ** 2 + (wz - az) ** 2)
+            if _line_clear(top, blocks, block, x0, y0, rx, ry, wx, wy, wz, ax, ay, az, d,
+                           tolerance):
+                return True
+    return False
+
 
 @njit(parallel=True, **_FLAGS)
 def _visible(top, blocks, block, x0, y0, rx, ry, positions, rotations, points, camera,

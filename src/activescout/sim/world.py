@@ -245,18 +245,28 @@ class World:
         (:meth:`sprite_points_visible` of their centres)."""
         return self.sprite_points_visible(pose, self.targets_m, size_px)
 
-    def sprite_cells(self, poses: np.ndarray, size_px: int = SPRITE_PX) -> np.ndarray:
+    def sprite_cells(self, poses: np.ndarray, size_px: int = SPRITE_PX,
+                     n_yaws: int = 1) -> np.ndarray:
         """(..., N) bool over ``city.grid`` cells for poses (..., 5): the free cells where
-        a target would be detectable by the ``sprite`` rule, the likelihood of
-        ``filter_sees = "sprite"``. About 64x the line-of-sight tests of
-        :meth:`visible_cells` (15-30 ms a view on the bundled cities)."""
+        a target would be detectable by the ``sprite`` rule from any of ``n_yaws``
+        headings of a yaw turn at the pose (1: the pose itself), the likelihood of
+        ``filter_sees = "sprite"`` and, over a turn, ``planner_sees = "sprite"``. Over
+        the height field one kernel call (:meth:`HeightFieldVisibility.sprite_visible`);
+        by render, :meth:`sprite_points_visible` view by view."""
         poses = self.check_poses(poses)
         free = ~self.city.grid.inside_building
-        out = np.zeros(poses.shape[:-1] + (len(free),), dtype=bool)
-        flat = out.reshape(-1, len(free))
-        for i, pose in enumerate(poses.reshape(-1, 5)):  # a few scouts; cells vectorised
-            flat[i, free] = self.sprite_points_visible(pose, self.cell_points_m[free], size_px)
-        return out
+        turned = yaw_turn(poses, int(n_yaws)).reshape(-1, int(n_yaws), 5)
+        out = np.zeros((len(turned), len(free)), dtype=bool)
+        points_m = self.cell_points_m[free]
+        if self.visibility == "heightfield":
+            out[:, free] = self._heightfield.sprite_visible(
+                turned, points_m, self.intrinsics, size_px, self.detection_range_m,
+                DEFAULT_TOLERANCE_M)
+        else:
+            for i, headings in enumerate(turned):  # one render per view; cells vectorised
+                out[i, free] = np.any([self.sprite_points_visible(pose, points_m, size_px)
+                                       for pose in headings], axis=0)
+        return out.reshape(poses.shape[:-1] + (len(free),))
 
     def sprite_points_visible(self, pose: np.ndarray, points_m: np.ndarray,
                               size_px: int = SPRITE_PX) -> np.ndarray:
