@@ -108,3 +108,8 @@ def test_the_sprite_likelihood_needs_the_sprite_sensor():
     assert EpisodeConfig(filter_sees="sprite").filter_sees == "sprite"
     with pytest.raises(UserError, match="filter_sees=sprite needs detect_rule=sprite"):
         EpisodeConfig(filter_sees="sprite", detect_rule="point")
+    assert EpisodeConfig(planner_sees="sprite", policy="gt-mi").planner_sees == "sprite"
+    with pytest.raises(UserError, match="planner_sees=sprite needs detect_rule=sprite"):
+        EpisodeConfig(planner_sees="sprite", policy="gt-mi", detect_rule="point")
+    with pytest.raises(UserError, match="planner_sees=sprite needs a gt-\\* policy"):
+        EpisodeConfig(planner_sees="sprite", policy="nerf-mi")

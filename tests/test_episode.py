@@ -147,6 +147,7 @@ def test_reference_survey_climbs_spinning_then_turns_at_the_survey_pitch(small_c
 @pytest.mark.parametrize("option, table", [(dict(hiding_model=True), "errors"),
                                            (dict(filter_sees="sprite"), "errors"),
                                            (dict(spare_rows="missing"), "scores"),
+                                           (dict(planner_sees="sprite"), "scores"),
                                            (dict(cell_altitude_m=0.5), "scores")])
 def test_filter_and_planner_options_change_the_run(tmp_path, small_city, tiny_config, option,
                                                    table):

@@ -187,3 +187,19 @@ def test_bundled_city_agrees_with_the_render_and_the_ray_casts(name):
     assert hits[2] >= 1200
     assert hits[0] / hits[2] >= 0.99
     assert hits[0] >= hits[1] - 0.003 * hits[2]
+
+
+@pytest.mark.slow  # ~5 s a city
+@pytest.mark.parametrize("name", ["philly_cc", "nyc_stuy"])
+def test_bundled_city_sprite_kernel_agrees_with_the_view_by_view_test(name):
+    """The planner's and the miss update's sprite cells (one kernel call) against the
+    detector's own test, view by view: measured 100 % (philly_cc) and 99.999 % (nyc_stuy,
+    one cell of 30 views) of the free cells."""
+    world = _bundled(name)
+    poses = _candidates(world, 12, np.random.default_rng(21))
+    free = ~world.city.grid.inside_building
+    kernel = world.sprite_cells(poses)[:, free]
+    by_view = np.stack([world.sprite_points_visible(pose, world.cell_points_m[free])
+                        for pose in poses])
+    assert by_view.sum() > 1000
+    assert (kernel == by_view).mean() >= 0.9999

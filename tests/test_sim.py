@@ -15,6 +15,7 @@ from activescout.camera import (
     pose_to_matrix,
     project_points,
     world_rays,
+    yaw_turn,
 )
 from activescout.errors import UserError
 from activescout.maps.synthetic import box_city
@@ -189,6 +190,24 @@ def test_sprite_cells_are_the_seen_cells_and_their_halo():
     assert not (seen & ~halo).any() and halo.sum() > seen.sum()
     assert not halo[:, city.grid.inside_building].any()
     np.testing.assert_array_equal(halo[1], world.sprite_cells(poses[1]))
+
+
+def test_sprite_cells_kernel_is_the_view_by_view_sprite_test():
+    """The one-call kernel finds the cells :meth:`World.sprite_points_visible` finds one
+    view at a time, and a yaw turn's cells are the union of its headings'."""
+    city = box_city([WALL, NORTH_EAST, TOWER])
+    world = World(city, detect_rule="sprite")
+    poses = np.array([[0.0, 0.0, 30.0, 0.0, -20.0], [-120.0, 80.0, 15.0, -30.0, -10.0],
+                      [90.0, 60.0, 45.0, 200.0, -35.0]])
+    free = ~city.grid.inside_building
+    by_view = np.zeros((len(poses), city.grid.n_cells), dtype=bool)
+    for i, pose in enumerate(poses):
+        by_view[i, free] = world.sprite_points_visible(pose, world.cell_points_m[free])
+    np.testing.assert_array_equal(world.sprite_cells(poses), by_view)
+    turn = world.sprite_cells(poses, n_yaws=4)
+    headings = world.sprite_cells(yaw_turn(poses, 4))
+    np.testing.assert_array_equal(turn, headings.any(axis=1))
+    assert turn.sum() > by_view.sum()
 
 
 def test_target_behind_building_hidden_in_open_detected(pixel_world):
