@@ -1,6 +1,7 @@
 """Time the simulator on a bundled city, each figure against a baseline of the same run.
 
     python bench/bench_sim.py [--map philly_cc] [--positions 100] [--baseline-views 2]
+    python bench/bench_sim.py --sprite-only   # part 5 alone
 
 1. RGB-D 320 x 320: `World.render` (sun baked into vertex colours, flat pass) against
    pyrender's own lit render of the same mesh (a DirectionalLight + ambient, PBR shader).
@@ -14,6 +15,10 @@
    of views; the agreement of each with the rays on the sampled in-view cells, and of
    the height field with the render on every in-view cell of the unions, is printed.
 4. Resolution of the visibility render: time of the union and agreement, per size.
+5. The sprite's cells (`filter_sees` / `planner_sees = "sprite"`): the one-call kernel
+   (`HeightFieldVisibility.sprite_visible`) against the detector's own test view by view
+   (`World.sprite_points_visible`), with their agreement, and the kernel's yaw-turn union
+   for the planner's candidates against the 1 px union of the same run.
 
 Targets of issue 3 on a 2-core machine: >= 20 frames/s; < 10 ms beyond the render;
 < 3 s for the union of 100 candidates. The machine is shared, so read the ratios.
@@ -190,6 +195,26 @@ def bench_turn(world: World, poses: np.ndarray, baseline_views: int, sample: int
         print(f"  {px:>4} {t:>8.2f} {(got == ref).mean():>23.4f} {iou:>15.3f}")
 
 
+def bench_sprite(world: World, poses: np.ndarray, views: int, repeats: int) -> None:
+    free = ~world.city.grid.inside_building
+    points = world.cell_points_m[free]
+    one = poses[:views]
+    kernel_s = best_of(lambda: world.sprite_cells(one), repeats)
+    start = time.perf_counter()
+    by_view = np.stack([world.sprite_points_visible(pose, points) for pose in one])
+    by_view_s = time.perf_counter() - start
+    agree = (world.sprite_cells(one)[:, free] == by_view).mean()
+    print(f"sprite cells, {views} views: kernel {1e3 * kernel_s / views:.1f} ms a view, view "
+          f"by view {1e3 * by_view_s / views:.1f} ms: ratio {by_view_s / kernel_s:.1f}x; "
+          f"they agree on {agree:.5f} of the free cells")
+    sprite_s = best_of(lambda: world.sprite_cells(poses, n_yaws=4), repeats)
+    point_s = best_of(lambda: world.visible_cells_turn(poses, n_yaws=4), repeats)
+    seen = world.sprite_cells(poses, n_yaws=4).sum(), world.visible_cells_turn(poses).sum()
+    print(f"  yaw-turn union, {len(poses)} candidates x 4 headings: sprite {sprite_s:.3f} s, "
+          f"1 px {point_s:.3f} s (ratio {sprite_s / point_s:.1f}x); cells seen {seen[0]} "
+          f"and {seen[1]} ({seen[0] / max(seen[1], 1):.2f}x)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--map", default="philly_cc")
@@ -199,6 +224,7 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=40)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--sizes", default="64,96,128", help="visibility sizes to compare")
+    parser.add_argument("--sprite-only", action="store_true", help="only part 5")
     args = parser.parse_args()
     city = load_city(args.map)
     world = World(city, Intrinsics())
@@ -208,11 +234,15 @@ def main() -> None:
           f"visibility renders {world.visibility_intrinsics.width_px} px; height field "
           f"{city.heights.top_m.shape[1]} x {city.heights.top_m.shape[0]} texels of "
           f"{city.heights.resolution_m:.0f} m; CPU {cpu_info()['model']}")
+    if args.sprite_only:
+        bench_sprite(world, poses[:args.positions], args.frames, args.repeats)
+        return
     bench_rgbd(world, poses[:args.frames], args.repeats)
     bench_one_pose(world, poses[:args.frames], args.repeats)
     bench_turn(world, poses[:args.positions], args.baseline_views, args.baseline_rays,
                args.repeats,
                [int(s) for s in args.sizes.split(",") if s])
+    bench_sprite(world, poses[:args.positions], args.frames, args.repeats)
 
 
 if __name__ == "__main__":

@@ -38,7 +38,8 @@ DETECT_RULES = ("point", "sprite", "pixels")
 #: Which cells the filters' miss update counts as seen (``EpisodeConfig.filter_sees``):
 #: ``point``, the cells whose 1 px point is in sight (the reference's, and the cells the
 #: targets hide from); ``sprite``, the cells where a target's sprite would be detectable,
-#: the ``sprite`` rule's own likelihood.
+#: the ``sprite`` rule's own likelihood. The same names say which cells the planner
+#: scores as seen (``EpisodeConfig.planner_sees``).
 FILTER_SEES = ("point", "sprite")
 DEFAULT_DETECT_RULE = "sprite"
 DEFAULT_RANGE_M = 1000.0
