@@ -1,9 +1,9 @@
 """How many candidate yaw turns it takes to see the free cells of a city: a greedy set
 cover over a pool of random candidates, the views a scout that knew every cell's
 visibility and chose the best next turn would need (the exploration experiment's
-bound; docs/results.md, "Stationary experiment").
+yardstick; docs/results.md, "What finds the last target").
 
-    python docs/coverage_bound.py [--map philly_cc] [--poses 1000] [--seed 0]
+    python docs/greedy_cover.py [--map philly_cc] [--poses 1000] [--seed 0]
 
 For each rule of what a view sees (the 1 px points, the sprite's cells) it prints the
 number of turns that cover 90 / 95 / 99 / 100 % of the free cells some pool turn sees,
