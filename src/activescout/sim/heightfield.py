@@ -88,20 +88,10 @@ class HeightFieldVisibility:
         """(P, N) bool for poses (P, Y, 5), all Y of a row at one position (a yaw turn;
         Y = 1 for single views) and points (N, 3): the point is seen from any of the Y
         headings."""
-        poses = np.asarray(poses, dtype=np.float64)
-        if poses.ndim != 3 or poses.shape[-1] != 5:
-            raise ValueError(f"poses must have shape (P, Y, 5), got {poses.shape}")
-        rotations = np.ascontiguousarray(pose_to_matrix(poses)[..., :3, :3])
-        positions = np.ascontiguousarray(poses[:, 0, :3])
-        points_m = np.ascontiguousarray(points_m, dtype=np.float64).reshape(-1, 3)
-        x0, y0 = self.heights.origin_m
-        rx, ry = self._resolution_xy
-        camera = np.array([intrinsics.focal_px, intrinsics.cx_px, intrinsics.cy_px,
-                           intrinsics.width_px, intrinsics.height_px], dtype=np.float64)
-        out = np.zeros((len(positions), len(points_m)), dtype=bool)
-        if len(positions) and len(points_m):
-            _visible(self._top, self._blocks, self.block, float(x0), float(y0), float(rx),
-                     float(ry), positions, rotations, points_m, camera, float(max_range_m),
+        raster, positions, rotations, points_m, camera, out = self._inputs(
+            poses, points_m, intrinsics)
+        if out.size:
+            _visible(*raster, positions, rotations, points_m, camera, float(max_range_m),
                      float(tolerance_m), out)
         return out
 
@@ -121,22 +111,30 @@ class HeightFieldVisibility:
         point's own z-depth, as :func:`activescout.sim.visibility.sprite_points` puts
         it) is clear. The centre is tried first, so a point in plain sight costs one
         line-of-sight test, a hidden one up to ``size_px**2``."""
+        raster, positions, rotations, points_m, camera, out = self._inputs(
+            poses, points_m, intrinsics)
+        if out.size:
+            _sprite_visible(*raster, positions, rotations, points_m, camera, int(size_px),
+                            float(max_range_m), float(tolerance_m), out)
+        return out
+
+    def _inputs(self, poses: np.ndarray, points_m: np.ndarray, intrinsics: Intrinsics):
+        """The kernels' shared arguments: the raster (tops, block maxima, block size,
+        origin, texel size), positions (P, 3), rotations (P, Y, 3, 3), points (N, 3), the
+        camera (focal, cx, cy, width, height) and the (P, N) result to fill."""
         poses = np.asarray(poses, dtype=np.float64)
         if poses.ndim != 3 or poses.shape[-1] != 5:
             raise ValueError(f"poses must have shape (P, Y, 5), got {poses.shape}")
         rotations = np.ascontiguousarray(pose_to_matrix(poses)[..., :3, :3])
         positions = np.ascontiguousarray(poses[:, 0, :3])
         points_m = np.ascontiguousarray(points_m, dtype=np.float64).reshape(-1, 3)
-        x0, y0 = self.heights.origin_m
-        rx, ry = self._resolution_xy
+        (x0, y0), (rx, ry) = self.heights.origin_m, self._resolution_xy
+        raster = (self._top, self._blocks, self.block, float(x0), float(y0), float(rx),
+                  float(ry))
         camera = np.array([intrinsics.focal_px, intrinsics.cx_px, intrinsics.cy_px,
                            intrinsics.width_px, intrinsics.height_px], dtype=np.float64)
         out = np.zeros((len(positions), len(points_m)), dtype=bool)
-        if len(positions) and len(points_m):
-            _sprite_visible(self._top, self._blocks, self.block, float(x0), float(y0),
-                            float(rx), float(ry), positions, rotations, points_m, camera,
-                            int(size_px), float(max_range_m), float(tolerance_m), out)
-        return out
+        return raster, positions, rotations, points_m, camera, out
 
 
 @njit(parallel=True, **_FLAGS)
@@ -152,11 +150,13 @@ def _sprite_visible(top, blocks, block, x0, y0, rx, ry, positions, rotations, po
             dist = np.sqrt((bx - ax) ** 2 + (by - ay) ** 2 + (bz - az) ** 2)
             if dist > max_range:
                 continue
+            # no heading has the centre in its image: OpenGL draws no fragment of it
+            if not _in_any_view(rotations[p], bx - ax, by - ay, bz - az, focal, cx, cy,
+                                width, height):
+                continue
             if _line_clear(top, blocks, block, x0, y0, rx, ry, bx, by, bz, ax, ay, az,
                            dist, tolerance):
-                if _in_any_view(rotations[p], bx - ax, by - ay, bz - az, focal, cx, cy,
-                                width, height):
-                    out[p, n] = True
+                out[p, n] = True
                 continue
             for y in range(rotations.shape[1]):
                 if _fragment_clear(top, blocks, block, x0, y0, rx, ry, rotations[p, y],
