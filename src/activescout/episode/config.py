@@ -116,6 +116,10 @@ class EpisodeConfig:
     hiding_model: bool = False
     # planning
     candidates: int = 10
+    # of the candidates, how many are drawn within aim_radius_m of cells where the
+    # filters' entropy is (planning.candidates.entropy_aims); 0: all uniform, the paper
+    aimed_candidates: int = 0
+    aim_radius_m: float = 50.0
     particles: int = 10
     lambda_: float = 10.0
     # the spare filter row in the scores: "one" (it counts once), or "missing" (the number
@@ -247,6 +251,11 @@ class EpisodeConfig:
                  "active")
         _require(self.scouts == 1 or not self.pretrain_steps,
                  "--pretrain-steps flies one scout; use it with --scouts 1")
+        _require(0 <= self.aimed_candidates <= self.candidates,
+                 f"--aimed-candidates must be in [0, candidates = {self.candidates}], got "
+                 f"{self.aimed_candidates}")
+        _require(self.aim_radius_m > 0,
+                 f"--aim-radius-m must be positive, got {self.aim_radius_m}")
         _require(self.leg_views >= 0, f"--leg-views must be >= 0, got {self.leg_views}")
         _require(self.visibility_px >= 0, f"--visibility-px must be >= 0, got {self.visibility_px}")
         _require(self.nerf_steps >= 0, f"--nerf-steps must be >= 0, got {self.nerf_steps}")

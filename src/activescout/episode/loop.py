@@ -96,6 +96,8 @@ class Episode:
             n_particles=config.particles,
             leg_views=config.leg_views,
             cells_xy_m=city.grid.centres_m,
+            aimed_candidates=config.aimed_candidates,
+            aim_radius_m=config.aim_radius_m,
             control_steps=config.control_steps,
             turn_steps=config.turn_steps,
         )

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from activescout.belief.base import SCENE_TERMS, SceneBelief
-from activescout.planning.candidates import sample_candidates
+from activescout.planning.candidates import entropy_aims, sample_candidates
 from activescout.planning.choose import choose
 from activescout.planning.objectives import Objective, reference_choice
 from activescout.planning.trajectory import Trajectory, nominal_legs
@@ -73,8 +73,13 @@ class ScoutPlanner:
     temperature: float = 1.0  # of the softmax rule
     # views scored along the leg besides the final turn (0: the turn only, the paper)
     leg_views: int = 0
-    # (N, 2) filter cell centres, for objectives that measure distances (``var``)
+    # (N, 2) filter cell centres, for objectives that measure distances (``var``) and
+    # for aimed candidates
     cells_xy_m: np.ndarray | None = None
+    # of the n_waypoints, how many are drawn near cells where the filters' entropy is
+    # (planning.candidates.entropy_aims) instead of uniformly; 0: all uniform (the paper)
+    aimed_candidates: int = 0
+    aim_radius_m: float = 50.0
     # the legs' timing, for the nominal legs of the separation rule (several scouts)
     control_steps: int = 30
     turn_steps: int = 10
@@ -130,7 +135,8 @@ class ScoutPlanner:
         scores its candidates alone against the same filters (two scouts may pick the
         same view), the baseline the greedy rule must beat."""
         order = list(range(n_scouts)) if order is None else list(order)
-        particles = np.stack([self._sample(belief, scene, rng) for _ in range(n_scouts)])
+        particles = np.stack([self._sample(belief, scene, weights, rng)
+                              for _ in range(n_scouts)])
         t0 = time.perf_counter()
         visibility = self._visibility(belief, particles, start_poses, weights.shape[1])
         seconds = {"visibility": time.perf_counter() - t0, "scene_scoring": 0.0,
@@ -229,7 +235,13 @@ class ScoutPlanner:
         plan.positions_m = poses[:, :3]
         return plan
 
-    def _sample(self, belief: SceneBelief, scene, rng: np.random.Generator) -> np.ndarray:
+    def _sample(self, belief: SceneBelief, scene, weights: np.ndarray,
+                rng: np.random.Generator) -> np.ndarray:
+        aims = None
+        if self.aimed_candidates:
+            if self.cells_xy_m is None:
+                raise ValueError("aimed candidates need the planner's cells_xy_m")
+            aims = entropy_aims(rng, weights, self.cells_xy_m, self.aimed_candidates)
         return sample_candidates(
             rng,
             belief,
@@ -237,6 +249,8 @@ class ScoutPlanner:
             altitude_range_m=scene.waypoint_altitude_m,
             n_waypoints=self.n_waypoints,
             n_particles=self.n_particles,
+            aims_xy_m=aims,
+            aim_radius_m=self.aim_radius_m,
         )
 
     def _visibility(self, belief: SceneBelief, particles: np.ndarray,
