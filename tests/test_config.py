@@ -113,3 +113,13 @@ def test_the_sprite_likelihood_needs_the_sprite_sensor():
         EpisodeConfig(planner_sees="sprite", policy="gt-mi", detect_rule="point")
     with pytest.raises(UserError, match="planner_sees=sprite needs a gt-\\* policy"):
         EpisodeConfig(planner_sees="sprite", policy="nerf-mi")
+
+
+def test_aimed_candidates_are_a_share_of_the_candidates():
+    assert EpisodeConfig(candidates=10, aimed_candidates=10).aimed_candidates == 10
+    with pytest.raises(UserError, match="--aimed-candidates must be in \\[0, candidates = 10\\]"):
+        EpisodeConfig(candidates=10, aimed_candidates=11)
+    with pytest.raises(UserError, match="--aimed-candidates"):
+        EpisodeConfig(aimed_candidates=-1)
+    with pytest.raises(UserError, match="--aim-radius-m must be positive"):
+        EpisodeConfig(aim_radius_m=0.0)

@@ -19,6 +19,7 @@ from activescout.planning import (
     sample_candidates,
     segments_free,
 )
+from activescout.planning.candidates import entropy_aims
 
 
 @pytest.fixture(scope="module")
@@ -215,6 +216,48 @@ def test_candidates_fail_clearly_in_solid_space(wall_city):
     with pytest.raises(ValueError, match="free waypoints"):
         sample_candidates(np.random.default_rng(0), wall_city, ((-15, 15), (-50, 50)),
                           (10, 100), max_tries=3)
+
+
+def test_aimed_waypoints_lie_near_their_aims_and_none_draw_as_before(wall_city):
+    bounds = ((-150.0, 150.0), (-150.0, 150.0))
+    # Two aims beside the tall wall, one on open ground, one across the map.
+    aims = np.array([[-30.0, 0.0], [100.0, -100.0], [-120.0, 120.0]])
+    poses = sample_candidates(np.random.default_rng(5), wall_city, bounds, (30.0, 110.0),
+                              n_waypoints=8, aims_xy_m=aims, aim_radius_m=25.0)
+    waypoints = poses[:, 0, :3]
+    assert wall_city.is_free(waypoints).all()
+    gaps = np.linalg.norm(waypoints[5:, :2] - aims, axis=1)
+    assert np.all(gaps <= 25.0), gaps
+    # The uniform five are not held near the aims.
+    assert np.linalg.norm(waypoints[:5, None, :2] - aims[None], axis=-1).min(axis=1).max() > 25
+    plain = sample_candidates(np.random.default_rng(5), wall_city, bounds, (30.0, 110.0))
+    none = sample_candidates(np.random.default_rng(5), wall_city, bounds, (30.0, 110.0),
+                             aims_xy_m=np.zeros((0, 2)))
+    np.testing.assert_array_equal(plain, none)
+    with pytest.raises(ValueError, match="aims for"):
+        sample_candidates(np.random.default_rng(5), wall_city, bounds, (30.0, 110.0),
+                          n_waypoints=2, aims_xy_m=aims)
+
+
+def test_an_aim_inside_a_building_falls_back_to_a_uniform_waypoint(wall_city):
+    bounds = ((-150.0, 150.0), (-150.0, 150.0))
+    # The wall (x in [-20, 20]) rises above the altitude cap: no free point within 5 m.
+    poses = sample_candidates(np.random.default_rng(1), wall_city, bounds, (30.0, 110.0),
+                              n_waypoints=4, aims_xy_m=np.array([[0.0, 0.0]]),
+                              aim_radius_m=5.0, max_tries=5)
+    assert poses.shape[0] == 4 and wall_city.is_free(poses[:, 0, :3]).all()
+
+
+def test_entropy_aims_go_where_the_belief_is_spread():
+    cells_xy = np.column_stack([np.arange(20.0), np.zeros(20)])
+    found = np.zeros(20)
+    found[0] = 1.0  # a found target's peaked filter: no entropy
+    spare = np.zeros(20)
+    spare[10:] = 0.1  # the spare, spread over ten cells no view has seen
+    aims = entropy_aims(np.random.default_rng(0), np.stack([found, spare]), cells_xy, 200)
+    assert aims.shape == (200, 2)
+    assert set(aims[:, 0].astype(int)) == set(range(10, 20))
+    assert len(entropy_aims(np.random.default_rng(0), found[None], cells_xy, 5)) == 0
 
 
 # --- trajectories ------------------------------------------------------------------------------
@@ -423,6 +466,20 @@ def test_random_objective_renders_nothing_and_draws_uniformly(wall_city):
     assert counts.min() > 60 and counts.max() < 140  # 100 expected each, 4+ sigma bounds
     plan = _planner("mi").plan(belief, weights, wall_city.scene, rng)
     assert belief.rendered == 12 and plan.scores.std() > 0
+
+
+def test_the_planner_aims_its_candidates_where_the_filters_are_spread(wall_city):
+    belief, cells_xy = _CountingBelief(wall_city), wall_city.grid.centres_m
+    # The spare is spread over the cells of one corner; the found target's filter peaks.
+    corner = np.flatnonzero((cells_xy[:, 0] > 80) & (cells_xy[:, 1] < -80))
+    weights = np.zeros((2, wall_city.grid.n_cells))
+    weights[0, 0] = 1.0
+    weights[1, corner] = 1.0 / len(corner)
+    planner = _planner("mi", cells_xy_m=cells_xy, aimed_candidates=4, aim_radius_m=20.0)
+    plan = planner.plan(belief, weights, wall_city.scene, np.random.default_rng(0))
+    gaps = np.linalg.norm(plan.waypoints[:, None, :2] - cells_xy[corner][None], axis=-1)
+    near = gaps.min(axis=1) <= 20.0
+    assert near[2:].all() and not near[:2].all()  # the last four are aimed, two uniform
 
 
 def test_reference_information_is_flat_and_its_softmax_uniform():

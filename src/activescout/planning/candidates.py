@@ -43,9 +43,10 @@ def sample_candidates(
     yaw and pitch uniform in their ranges (degrees). With ``aims_xy_m`` (A, 2), A <= W
     (:func:`entropy_aims`), the last A waypoints are each uniform over the free part of
     the vertical cylinder of ``aim_radius_m`` around its aim instead (an aim with no free
-    point there falls back to the uniform draw); A = 0 draws exactly as without. Particles ``[:, 1:]`` are the
-    waypoint plus Gaussian noise: ``particle_sigma_m`` on position and
-    ``particle_sigma_deg = (yaw, pitch)`` on the angles, pitch clipped to its range.
+    point there falls back to the uniform draw); A = 0 draws exactly as without.
+    Particles ``[:, 1:]`` are the waypoint plus Gaussian noise: ``particle_sigma_m`` on
+    position and ``particle_sigma_deg = (yaw, pitch)`` on the angles, pitch clipped to
+    its range.
     Every pose is free and inside the bounds and altitude range.
 
     Rejection sampling in vectorised batches; a particle slot that finds no free
@@ -114,7 +115,7 @@ def entropy_aims(rng: np.random.Generator, weights: np.ndarray, cells_xy_m: np.n
     w = np.clip(np.asarray(weights, dtype=np.float64), 1e-300, None)
     share = -(w * np.log(w)).sum(axis=0)
     share = np.clip(share, 0.0, None)
-    if n_aims < 1 or share.sum() <= 0:
+    if n_aims < 1 or share.sum() < 1e-12:  # every filter peaked: nowhere to aim
         return np.zeros((0, 2))
     cells = rng.choice(len(share), size=n_aims, p=share / share.sum())
     return np.asarray(cells_xy_m, dtype=float).reshape(-1, 2)[cells]
