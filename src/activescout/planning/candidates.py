@@ -113,8 +113,7 @@ def entropy_aims(rng: np.random.Generator, weights: np.ndarray, cells_xy_m: np.n
     buildings) are seen by a third of the waypoints within 50 m of them against under
     2 % of uniform ones (docs/results.md, "What finds the last target")."""
     w = np.clip(np.asarray(weights, dtype=np.float64), 1e-300, None)
-    share = -(w * np.log(w)).sum(axis=0)
-    share = np.clip(share, 0.0, None)
+    share = -(w * np.log(w)).sum(axis=0)  # >= 0: every weight is in (0, 1]
     if n_aims < 1 or share.sum() < 1e-12:  # every filter peaked: nowhere to aim
         return np.zeros((0, 2))
     cells = rng.choice(len(share), size=n_aims, p=share / share.sum())
