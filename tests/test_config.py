@@ -117,9 +117,9 @@ def test_the_sprite_likelihood_needs_the_sprite_sensor():
 
 def test_aimed_candidates_are_a_share_of_the_candidates():
     assert EpisodeConfig(candidates=10, aimed_candidates=10).aimed_candidates == 10
-    with pytest.raises(UserError, match="--aimed-candidates must be in \\[0, candidates = 10\\]"):
+    with pytest.raises(UserError, match="aimed_candidates must be in \\[0, candidates = 10\\]"):
         EpisodeConfig(candidates=10, aimed_candidates=11)
-    with pytest.raises(UserError, match="--aimed-candidates"):
+    with pytest.raises(UserError, match="aimed_candidates"):
         EpisodeConfig(aimed_candidates=-1)
-    with pytest.raises(UserError, match="--aim-radius-m must be positive"):
+    with pytest.raises(UserError, match="aim_radius_m must be positive"):
         EpisodeConfig(aim_radius_m=0.0)

@@ -252,10 +252,10 @@ class EpisodeConfig:
         _require(self.scouts == 1 or not self.pretrain_steps,
                  "--pretrain-steps flies one scout; use it with --scouts 1")
         _require(0 <= self.aimed_candidates <= self.candidates,
-                 f"--aimed-candidates must be in [0, candidates = {self.candidates}], got "
+                 f"aimed_candidates must be in [0, candidates = {self.candidates}], got "
                  f"{self.aimed_candidates}")
         _require(self.aim_radius_m > 0,
-                 f"--aim-radius-m must be positive, got {self.aim_radius_m}")
+                 f"aim_radius_m must be positive, got {self.aim_radius_m}")
         _require(self.leg_views >= 0, f"--leg-views must be >= 0, got {self.leg_views}")
         _require(self.visibility_px >= 0, f"--visibility-px must be >= 0, got {self.visibility_px}")
         _require(self.nerf_steps >= 0, f"--nerf-steps must be >= 0, got {self.nerf_steps}")
