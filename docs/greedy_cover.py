@@ -56,19 +56,19 @@ def main() -> None:
                               (scene.grid_x_m, scene.grid_y_m), scene.waypoint_altitude_m,
                               args.poses, 1)[:, 0]
     free = ~city.grid.inside_building
-    rules = {"1 px points": world.visible_cells_turn(poses, n_yaws=config.n_yaws),
-             "sprite cells": world.sprite_cells(poses, n_yaws=config.n_yaws)}
+    rules = {"1 px points": lambda p: world.visible_cells_turn(p, n_yaws=config.n_yaws),
+             "sprite cells": lambda p: world.sprite_cells(p, n_yaws=config.n_yaws)}
+    pool_seen = {rule: see(poses) for rule, see in rules.items()}  # (poses, N) each
     print(f"{args.map}: {free.sum()} free cells, {len(poses)} random candidate turns")
-    for rule, seen in rules.items():
+    for rule, seen in pool_seen.items():
         seen = seen[:, free]
         rare = (seen.mean(axis=0) < 0.02).mean()
         print(f"  {rule}: turns to cover {' / '.join(f'{s:.0%}' for s in SHARES)} of the "
               f"{seen.any(axis=0).sum()} cells seen: {' / '.join(map(str, greedy_cover(seen)))}; "
               f"{rare:.1%} of free cells seen from under 2 % of the turns")
     rng = np.random.default_rng(args.seed + 1)
-    for rule, see in (("1 px points", lambda p: world.visible_cells_turn(p, n_yaws=config.n_yaws)),
-                      ("sprite cells", lambda p: world.sprite_cells(p, n_yaws=config.n_yaws))):
-        pool_share = see(poses).mean(axis=0)
+    for rule, see in rules.items():
+        pool_share = pool_seen[rule].mean(axis=0)
         rare = np.flatnonzero(free.ravel() & (pool_share < 0.02))
         cells = rng.choice(rare, size=min(100, len(rare)), replace=False)
         line = []
