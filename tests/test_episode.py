@@ -147,15 +147,17 @@ def test_reference_survey_climbs_spinning_then_turns_at_the_survey_pitch(small_c
 @pytest.mark.parametrize("option, table", [(dict(hiding_model=True), "errors"),
                                            (dict(filter_sees="sprite"), "errors"),
                                            (dict(spare_rows="missing"), "scores"),
+                                           (dict(spare_prior="inherit"), "errors"),
                                            (dict(planner_sees="sprite"), "scores"),
                                            (dict(cell_altitude_m=0.5), "scores"),
                                            (dict(aimed_candidates=2), "scores")])
 def test_filter_and_planner_options_change_the_run(tmp_path, small_city, tiny_config, option,
                                                    table):
-    """The targets' own rule, and the sprite's cells in the miss update, move the filters
-    (the errors change); counting the spare per missing target, or cells tested nearer
-    the ground than the targets stand, or candidates aimed at the filters' entropy,
-    changes the MI scores the planner records."""
+    """The targets' own rule, the sprite's cells in the miss update, and a fresh spare
+    that keeps the misses so far move the filters (the errors change); counting the
+    spare per missing target, or cells tested nearer the ground than the targets stand,
+    or candidates aimed at the filters' entropy, changes the MI scores the planner
+    records."""
     tables = {}
     for name, extra in (("default", {}), ("option", option)):
         run_episode(tiny_config.override(**extra), tmp_path / name, city=small_city)

@@ -164,6 +164,28 @@ def test_tracker_spare_logic(city):
     assert tracker.estimates([]).shape == (0, 2)
 
 
+@pytest.mark.parametrize("spare_prior", ["uniform", "inherit"])
+def test_a_fresh_spare_forgets_or_keeps_the_misses_so_far(city, spare_prior):
+    grid = city.grid
+    tracker = MultiTargetTracker(grid, corner_ring_kernel(), spare_prior=spare_prior)
+    early = region_mask(grid, -200, -100, -200, -100)  # seen before any target is found
+    late = region_mask(grid, 100, 200, 100, 200)  # seen when the first one is
+    tracker.step(early, {}, predict=False)
+    before = tracker.filter_weights()[0].copy()
+    tracker.step(late, {7: np.array([150.0, 150.0])}, predict=False)
+    spare = tracker.filter_weights()[1]
+    assert spare[late].sum() < 0.01  # this step's misses, under either rule
+    if spare_prior == "uniform":  # the early misses forgotten: as much mass as anywhere
+        np.testing.assert_allclose(spare[early & grid.free].sum() / (early & grid.free).sum(),
+                                   spare[grid.free & ~late].mean(), rtol=1e-9)
+    else:  # the old spare's belief, times this step's misses
+        expected = np.where(late, before * 0.05, before)
+        np.testing.assert_allclose(spare, expected / expected.sum(), atol=1e-15)
+        assert spare[early].sum() < 0.01
+    with pytest.raises(ValueError, match="spare prior"):
+        MultiTargetTracker(grid, corner_ring_kernel(), spare_prior="fresh")
+
+
 def test_rows_to_score_count_the_spare_once_per_target_not_found(city):
     grid = city.grid
     tracker = MultiTargetTracker(grid, corner_ring_kernel())

@@ -29,6 +29,7 @@ from activescout.tracking import (
     KERNELS,
     MOTION_RULES,
     NEGATIVE_UPDATES,
+    SPARE_PRIORS,
 )
 
 #: Scout policies: ``BELIEF-OBJECTIVE``, the belief it plans with (gt: the known map,
@@ -125,6 +126,9 @@ class EpisodeConfig:
     # the spare filter row in the scores: "one" (it counts once), or "missing" (the number
     # of targets is known: once per target not found yet, not at all when all are found)
     spare_rows: str = "one"
+    # the prior of the spare made when a target is found: "uniform" (the paper's: the
+    # misses so far are forgotten) or "inherit" (the old spare's; tracking.tracker)
+    spare_prior: str = "uniform"
     objective_score: str = "exact"  # OBJECTIVE_SCORES
     choice: str = ""  # "" = the objective's own rule: proportional for MI, argmax for MAP
     choice_temperature: float = 1.0  # of the softmax choice rule
@@ -178,6 +182,7 @@ class EpisodeConfig:
             ("visibility", VISIBILITY_METHODS),
             ("joint", JOINT_RULES),
             ("spare_rows", SPARE_ROWS),
+            ("spare_prior", SPARE_PRIORS),
             ("filter_sees", FILTER_SEES),
             ("planner_sees", FILTER_SEES),
         ):

@@ -81,6 +81,7 @@ class Episode:
             detect_prob=config.detect_prob,
             motion_rule=config.motion_rule,
             negative_update=config.negative_update,
+            spare_prior=config.spare_prior,
         )
         self.targets = target_policy_for(config)
         self.seen = SeenBuffer(city.grid.n_cells)

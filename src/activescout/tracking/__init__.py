@@ -15,7 +15,7 @@ from activescout.tracking.kernels import (
     gaussian_kernel,
     make_kernel,
 )
-from activescout.tracking.tracker import MultiTargetTracker
+from activescout.tracking.tracker import SPARE_PRIORS, MultiTargetTracker
 
 __all__ = [
     "DEFAULT_ESTIMATOR",
@@ -23,6 +23,7 @@ __all__ = [
     "ESTIMATORS",
     "MOTION_RULES",
     "NEGATIVE_UPDATES",
+    "SPARE_PRIORS",
     "DEFAULT_KERNEL",
     "KERNELS",
     "GridBayesFilter",

@@ -143,9 +143,13 @@ class GridBayesFilter:
     def n_filters(self) -> int:
         return self._weights.shape[0]
 
-    def add_filter(self) -> int:
-        """Append a filter with the uniform prior over free cells; returns its row."""
-        self._weights = np.vstack([self._weights, self._uniform[None]])
+    def add_filter(self, prior: np.ndarray | None = None) -> int:
+        """Append a filter with ``prior`` (N,), by default the uniform prior over free
+        cells; returns its row."""
+        row = self._uniform if prior is None else np.asarray(prior, dtype=np.float64)
+        if row.shape != self._uniform.shape:
+            raise ValueError(f"a prior needs {self._uniform.shape[0]} cells, got {row.shape}")
+        self._weights = np.vstack([self._weights, row[None]])
         return self.n_filters - 1
 
     def estimate(self, estimator: str = DEFAULT_ESTIMATOR) -> np.ndarray:

@@ -3,8 +3,12 @@
 The paper keeps "always 1 extra filter that has not been assigned a target": it
 stands for "some target not found yet", starts uniform, is updated by every
 no-detection like the others, and is handed to the first detection of a new target
-id, after which a fresh uniform spare is made. Identities are perfect (the paper's
-assumption), so a detection's target id picks its filter directly.
+id, after which a fresh spare is made. The paper's fresh spare is uniform again
+(``uniform``), which forgets every miss so far. Under its own assumptions (targets
+independent, each uniform a priori, a miss evidence about every target alike) the
+belief about a target still not found is the old spare's, so ``inherit`` starts the
+fresh spare as a copy of it. Identities are perfect (the paper's assumption), so a
+detection's target id picks its filter directly.
 """
 
 from __future__ import annotations
@@ -14,6 +18,10 @@ import numpy as np
 from activescout.maps.grid import FilterGrid
 from activescout.tracking.filter import DEFAULT_ESTIMATOR, DEFAULT_MOTION_RULE, GridBayesFilter
 
+#: The prior of a fresh spare filter: ``uniform`` (the paper's) or ``inherit`` (the old
+#: spare's belief, so the misses so far count for the targets not found yet).
+SPARE_PRIORS = ("uniform", "inherit")
+
 
 class MultiTargetTracker:
     """Filters keyed by target id, always with one spare (the last row).
@@ -21,6 +29,7 @@ class MultiTargetTracker:
     Args:
         grid, kernel, detect_prob, detection_sigma_m, motion_rule, negative_update: as for
             :class:`~activescout.tracking.filter.GridBayesFilter`.
+        spare_prior: one of :data:`SPARE_PRIORS`.
     """
 
     def __init__(
@@ -31,7 +40,12 @@ class MultiTargetTracker:
         detection_sigma_m: float | None = None,
         motion_rule: str = DEFAULT_MOTION_RULE,
         negative_update: str = "bayes",
+        spare_prior: str = "uniform",
     ) -> None:
+        if spare_prior not in SPARE_PRIORS:
+            raise ValueError(f"unknown spare prior {spare_prior!r}; choose one of "
+                             f"{', '.join(SPARE_PRIORS)}")
+        self.spare_prior = spare_prior
         self.bank = GridBayesFilter(grid, 1, kernel, detect_prob, detection_sigma_m,
                                     motion_rule, negative_update)
         self._row_of: dict[int, int] = {}
@@ -112,5 +126,8 @@ class MultiTargetTracker:
         row = self.spare_row
         self._row_of[target_id] = row
         self._row_ids[row] = target_id
-        self.bank.add_filter()
+        # called before this step's update: the copy is the spare's prior, and it takes
+        # this step's misses with the other rows
+        inherited = self.bank.weights[row] if self.spare_prior == "inherit" else None
+        self.bank.add_filter(inherited)
         self._row_ids.append(None)
