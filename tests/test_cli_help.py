@@ -183,3 +183,16 @@ def test_notes_read_plain_without_rich(command):
     assert "\\[" not in text
     for note in written_notes(command):
         assert "".join(note.split()) in text
+
+
+def test_config_errors_name_the_flags_run_has_and_only_those():
+    """An error names a field by its flag where ``run`` takes one (RUN_FLAGS), else by
+    the key a config file and --set use: never a flag ``run`` does not have."""
+    params = get_command(app).commands["run"].params
+    run_flags = {opt for param in params for opt in param.opts}
+    assert set(config_module.RUN_FLAGS.values()) <= run_flags
+    field_names = {f.name for f in fields(EpisodeConfig)}
+    assert set(config_module.RUN_FLAGS) <= field_names
+    # every run flag that sets a config field is listed
+    unlisted = {"--" + f.replace("_", "-") for f in field_names} & run_flags
+    assert unlisted <= set(config_module.RUN_FLAGS.values())

@@ -11,7 +11,7 @@ from activescout.errors import UserError
     "args, message",
     [
         (["--seed", "-5"], "--seed must be a non-negative integer, got -5"),
-        (["--config", "CHOICE"], "unknown --choice 'wobble'"),
+        (["--config", "CHOICE"], "unknown choice 'wobble'"),
     ],
 )
 def test_run_refuses_bad_settings_in_one_line_before_the_run_folder(
@@ -29,7 +29,7 @@ def test_sweep_refuses_an_unknown_choice_rule_before_the_sweep_folder(cli, tmp_p
     code, err = cli("sweep", "--maps", "philly_cc", "--policies", "gt-mi",
                      "--seeds", "1", "--set", "choice=wobble", "--out", str(tmp_path / "out"))
     assert code == 2
-    assert len(err) == 1 and "unknown --choice 'wobble'" in err[0]
+    assert len(err) == 1 and "unknown choice 'wobble'" in err[0]
     assert "proportional, softmax, argmax" in err[0]
     assert not (tmp_path / "out").exists()
 
@@ -47,22 +47,22 @@ def test_seed_zero_is_a_seed():
 
 #: One bad value of each kind of check, as a config file would hold it, and the error.
 BAD_CONFIG_VALUES = [
-    ('hfov_deg = 180.0', "--hfov-deg must be in (0, 180) degrees, got 180.0"),
-    ('hfov_deg = 0.0', "--hfov-deg must be in (0, 180) degrees, got 0.0"),
-    ('scoring_px = 0', "--scoring-px must be positive, got 0"),
-    ('nerf_render_px = -1', "--nerf-render-px must be positive, got -1"),
+    ('hfov_deg = 180.0', "hfov_deg must be in (0, 180) degrees, got 180.0"),
+    ('hfov_deg = 0.0', "hfov_deg must be in (0, 180) degrees, got 0.0"),
+    ('scoring_px = 0', "scoring_px must be positive, got 0"),
+    ('nerf_render_px = -1', "nerf_render_px must be positive, got -1"),
     ('targets = 0', "--targets must be positive, got 0"),
     ('turn_steps = 30', "turn_steps must be in [0, control_steps), got 30"),
     ('detect_prob = 1.5', "--detect-prob must be in (0, 1], got 1.5"),
-    ('false_alarm_prob = 0.99', "--false-alarm-prob must be in [0, detect-prob)"),
-    ('seen_range_m = -1.0', "--seen-range-m >= 0"),
-    ('choice_temperature = 0.0', "--choice-temperature must be positive, got 0.0"),
-    ('leg_views = -1', "--leg-views must be >= 0, got -1"),
-    ('visibility_px = -2', "--visibility-px must be >= 0, got -2"),
+    ('false_alarm_prob = 0.99', "false_alarm_prob must be in [0, detect_prob)"),
+    ('seen_range_m = -1.0', "seen_range_m >= 0"),
+    ('choice_temperature = 0.0', "choice_temperature must be positive, got 0.0"),
+    ('leg_views = -1', "leg_views must be >= 0, got -1"),
+    ('visibility_px = -2', "visibility_px must be >= 0, got -2"),
     ('nerf_steps = -1', "--nerf-steps must be >= 0, got -1"),
     ('pretrain_steps = 2', "--pretrain-steps pretrains a NeRF; policy 'gt-mi' has none"),
     ('kernel = "square"', "unknown --kernel 'square'; choose one of"),
-    ('survey = "spiral"', "unknown --survey 'spiral'; choose one of"),
+    ('survey = "spiral"', "unknown survey 'spiral'; choose one of"),
     ('device = "tpu"', "unknown device 'tpu'"),
     ('precision = "half"', "unknown precision 'half'"),
     ('map = "atlantis"', "unknown map 'atlantis'"),

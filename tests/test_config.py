@@ -1,6 +1,6 @@
 import pytest
 
-from activescout.episode.config import EpisodeConfig, load_config_file
+from activescout.episode.config import RUN_FLAGS, EpisodeConfig, load_config_file
 from activescout.errors import UserError
 from activescout.maps.store import bundled_scenes
 
@@ -80,8 +80,8 @@ def test_seen_buffer_reset_timing(rule, resets):
                      ("filter_sees", "everything")]
 )
 def test_unknown_names_list_the_valid_ones(field, value):
-    with pytest.raises(UserError, match=f"unknown --{field.replace('_', '-')} '{value}'; "
-                                        "choose one of"):
+    name = RUN_FLAGS.get(field, field)  # a field run has no flag for, by its key
+    with pytest.raises(UserError, match=f"unknown {name} '{value}'; choose one of"):
         EpisodeConfig().override(**{field: value})
 
 
@@ -100,7 +100,7 @@ def test_cell_altitude_defaults_to_the_targets_and_is_never_negative():
     scene = bundled_scenes()["philly_cc"]  # targets at 5 m
     assert scene.cell_altitude(EpisodeConfig().cell_altitude_m) == scene.target_altitude_m
     assert scene.cell_altitude(EpisodeConfig(cell_altitude_m=1.0).cell_altitude_m) == 1.0
-    with pytest.raises(UserError, match="--cell-altitude-m must be >= 0"):
+    with pytest.raises(UserError, match="cell_altitude_m must be >= 0"):
         EpisodeConfig(cell_altitude_m=-1.0)
 
 

@@ -193,7 +193,7 @@ class EpisodeConfig:
             )
         _require(
             self.choice in ("", *CHOICE_RULES),
-            f"unknown --choice {self.choice!r}; choose one of {', '.join(CHOICE_RULES)} "
+            f"unknown choice {self.choice!r}; choose one of {', '.join(CHOICE_RULES)} "
             "(or leave it empty for the objective's own)",
         )
         _require(self.filter_sees == "point" or self.detect_rule == "sprite",
@@ -206,14 +206,14 @@ class EpisodeConfig:
                  f"planner_sees=sprite needs a gt-* policy, got {self.policy!r}: the NeRF "
                  "belief's visibility has the 1 px rule only")
         _require(self.cell_altitude_m >= 0,
-                 f"--cell-altitude-m must be >= 0 (0: the targets' altitude), got "
+                 f"cell_altitude_m must be >= 0 (0: the targets' altitude), got "
                  f"{self.cell_altitude_m}")
         _require(self.choice_temperature > 0,
-                 f"--choice-temperature must be positive, got {self.choice_temperature}")
+                 f"choice_temperature must be positive, got {self.choice_temperature}")
         _require(
             self.detect_range_m > 0 and self.seen_range_m >= 0,
-            "--detect-range-m must be positive and --seen-range-m >= 0 (0: the detection "
-            "range)",
+            "--detect-range-m must be positive and seen_range_m >= 0 "
+            "(0: the detection range)",
         )
         for name in (
             "targets",
@@ -240,10 +240,10 @@ class EpisodeConfig:
             0 < self.detect_prob <= 1, f"--detect-prob must be in (0, 1], got {self.detect_prob}"
         )
         _require(0 < self.hfov_deg < 180,
-                 f"--hfov-deg must be in (0, 180) degrees, got {self.hfov_deg}")
+                 f"hfov_deg must be in (0, 180) degrees, got {self.hfov_deg}")
         _require(
             0 <= self.false_alarm_prob < self.detect_prob,
-            "--false-alarm-prob must be in [0, detect-prob)",
+            "false_alarm_prob must be in [0, detect_prob)",
         )
         _require(
             0 <= self.turn_steps < self.control_steps,
@@ -252,8 +252,7 @@ class EpisodeConfig:
         _require(self.scout_separation_m >= 0,
                  f"--scout-separation-m must be >= 0, got {self.scout_separation_m}")
         _require(not self.hiding_model or self.target_policy == "active",
-                 "--hiding-model is the active targets' rule; use it with --target-policy "
-                 "active")
+                 "hiding_model is the active targets' rule; use it with --target-policy active")
         _require(self.scouts == 1 or not self.pretrain_steps,
                  "--pretrain-steps flies one scout; use it with --scouts 1")
         _require(0 <= self.aimed_candidates <= self.candidates,
@@ -261,8 +260,8 @@ class EpisodeConfig:
                  f"{self.aimed_candidates}")
         _require(self.aim_radius_m > 0,
                  f"aim_radius_m must be positive, got {self.aim_radius_m}")
-        _require(self.leg_views >= 0, f"--leg-views must be >= 0, got {self.leg_views}")
-        _require(self.visibility_px >= 0, f"--visibility-px must be >= 0, got {self.visibility_px}")
+        _require(self.leg_views >= 0, f"leg_views must be >= 0, got {self.leg_views}")
+        _require(self.visibility_px >= 0, f"visibility_px must be >= 0, got {self.visibility_px}")
         _require(self.nerf_steps >= 0, f"--nerf-steps must be >= 0, got {self.nerf_steps}")
         _require(self.psnr_pixels >= 0, f"psnr_pixels must be >= 0, got {self.psnr_pixels}")
         _require(
@@ -284,7 +283,7 @@ class EpisodeConfig:
                  f"unknown precision {self.precision!r}; choose auto, fp32 or bf16")
         _require(
             self.objective in OBJECTIVES,
-            f"policy {self.policy!r} with --objective-score {self.objective_score} needs "
+            f"policy {self.policy!r} with objective_score {self.objective_score} needs "
             f"objective {self.objective!r}; known: {', '.join(OBJECTIVES)}",
         )
         # The map name is checked against the map store and the NeRF profile against
@@ -457,5 +456,20 @@ def _require(condition: bool, message: str) -> None:
         raise UserError(message)
 
 
+#: The fields ``activescout run`` also takes as flags, and each flag (cli/run.py; a test
+#: keeps the two the same). Every field is also a key of a config file and of --set.
+RUN_FLAGS = {
+    **{name: "--" + name.replace("_", "-") for name in (
+        "map", "policy", "target_policy", "targets", "scouts", "joint", "scout_separation_m",
+        "seed", "planning_steps", "control_steps", "survey_images", "candidates",
+        "particles", "detect_prob", "kernel", "motion_rule", "estimator", "detect_rule",
+        "detect_range_m", "nerf_steps", "pretrain_steps", "pretrain_nerf_steps",
+        "nerf_profile", "device", "precision")},
+    "lambda_": "--lambda",
+    "record_images": "--images",
+}
+
+
 def _flag(name: str) -> str:
-    return "--" + name.replace("_", "-")
+    """How an error names a field: by its flag where ``run`` has one, else by its key."""
+    return RUN_FLAGS.get(name, name)
