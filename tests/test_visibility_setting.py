@@ -13,7 +13,7 @@ from activescout.sweep import SweepSpec, parse_sets
 
 
 def test_an_unknown_visibility_is_refused_with_the_choices():
-    with pytest.raises(UserError, match="unknown --visibility 'xray'.*heightfield, render"):
+    with pytest.raises(UserError, match="unknown visibility 'xray'.*heightfield, render"):
         EpisodeConfig(visibility="xray")
     assert parse_sets(["visibility=render"]) == {"visibility": "render"}
 
