@@ -54,6 +54,20 @@ JOINT_RULES = ("greedy", "independent")
 SPARE_ROWS = ("one", "missing")
 
 
+#: The fields ``activescout run`` also takes as flags, and each flag (cli/run.py; a test
+#: keeps the two the same). Every field is also a key of a config file and of --set.
+RUN_FLAGS = {
+    **{name: "--" + name.replace("_", "-") for name in (
+        "map", "policy", "target_policy", "targets", "scouts", "joint", "scout_separation_m",
+        "seed", "planning_steps", "control_steps", "survey_images", "candidates",
+        "particles", "detect_prob", "kernel", "motion_rule", "estimator", "detect_rule",
+        "detect_range_m", "nerf_steps", "pretrain_steps", "pretrain_nerf_steps",
+        "nerf_profile", "device", "precision")},
+    "lambda_": "--lambda",
+    "record_images": "--images",
+}
+
+
 @dataclass(frozen=True)
 class EpisodeConfig:
     map: str = "philly_cc"
@@ -212,7 +226,7 @@ class EpisodeConfig:
                  f"choice_temperature must be positive, got {self.choice_temperature}")
         _require(
             self.detect_range_m > 0 and self.seen_range_m >= 0,
-            "--detect-range-m must be positive and seen_range_m >= 0 "
+            f"{_flag('detect_range_m')} must be positive and seen_range_m >= 0 "
             "(0: the detection range)",
         )
         for name in (
@@ -237,7 +251,8 @@ class EpisodeConfig:
                 f"{_flag(name)} must be positive, got {getattr(self, name)}",
             )
         _require(
-            0 < self.detect_prob <= 1, f"--detect-prob must be in (0, 1], got {self.detect_prob}"
+            0 < self.detect_prob <= 1, f"{_flag('detect_prob')} must be in (0, 1], "
+            f"got {self.detect_prob}"
         )
         _require(0 < self.hfov_deg < 180,
                  f"hfov_deg must be in (0, 180) degrees, got {self.hfov_deg}")
@@ -250,11 +265,12 @@ class EpisodeConfig:
             f"turn_steps must be in [0, control_steps), got {self.turn_steps}",
         )
         _require(self.scout_separation_m >= 0,
-                 f"--scout-separation-m must be >= 0, got {self.scout_separation_m}")
+                 f"{_flag('scout_separation_m')} must be >= 0, got {self.scout_separation_m}")
         _require(not self.hiding_model or self.target_policy == "active",
-                 "hiding_model is the active targets' rule; use it with --target-policy active")
+                 f"hiding_model is the active targets' rule; use it with "
+                 f"{_flag('target_policy')} active")
         _require(self.scouts == 1 or not self.pretrain_steps,
-                 "--pretrain-steps flies one scout; use it with --scouts 1")
+                 f"{_flag('pretrain_steps')} flies one scout; use it with {_flag('scouts')} 1")
         _require(0 <= self.aimed_candidates <= self.candidates,
                  f"aimed_candidates must be in [0, candidates = {self.candidates}], got "
                  f"{self.aimed_candidates}")
@@ -262,23 +278,23 @@ class EpisodeConfig:
                  f"aim_radius_m must be positive, got {self.aim_radius_m}")
         _require(self.leg_views >= 0, f"leg_views must be >= 0, got {self.leg_views}")
         _require(self.visibility_px >= 0, f"visibility_px must be >= 0, got {self.visibility_px}")
-        _require(self.nerf_steps >= 0, f"--nerf-steps must be >= 0, got {self.nerf_steps}")
+        _require(self.nerf_steps >= 0, f"{_flag('nerf_steps')} must be >= 0, got {self.nerf_steps}")
         _require(self.psnr_pixels >= 0, f"psnr_pixels must be >= 0, got {self.psnr_pixels}")
         _require(
             self.pretrain_steps >= 0 and self.pretrain_nerf_steps >= 0,
-            "--pretrain-steps and --pretrain-nerf-steps must be >= 0",
+            f"{_flag('pretrain_steps')} and {_flag('pretrain_nerf_steps')} must be >= 0",
         )
         _require(
             not self.pretrain_steps or self.uses_nerf,
-            f"--pretrain-steps pretrains a NeRF; policy {self.policy!r} has none: use "
+            f"{_flag('pretrain_steps')} pretrains a NeRF; policy {self.policy!r} has none: use "
             "nerf-mi or nerf-map",
         )
         _require(
             self.device in ("auto", "cpu", "cuda") or self.device.startswith("cuda:"),
             f"unknown device {self.device!r}; use auto, cpu or cuda",
         )
-        _require(self.lambda_ >= 0, f"--lambda must be non-negative, got {self.lambda_}")
-        _require(self.seed >= 0, f"--seed must be a non-negative integer, got {self.seed}")
+        _require(self.lambda_ >= 0, f"{_flag('lambda_')} must be non-negative, got {self.lambda_}")
+        _require(self.seed >= 0, f"{_flag('seed')} must be a non-negative integer, got {self.seed}")
         _require(self.precision in ("auto", "fp32", "bf16"),  # nerf.precision.PRECISIONS
                  f"unknown precision {self.precision!r}; choose auto, fp32 or bf16")
         _require(
@@ -454,20 +470,6 @@ def _coerce(name: str, value, annotation, where: str):
 def _require(condition: bool, message: str) -> None:
     if not condition:
         raise UserError(message)
-
-
-#: The fields ``activescout run`` also takes as flags, and each flag (cli/run.py; a test
-#: keeps the two the same). Every field is also a key of a config file and of --set.
-RUN_FLAGS = {
-    **{name: "--" + name.replace("_", "-") for name in (
-        "map", "policy", "target_policy", "targets", "scouts", "joint", "scout_separation_m",
-        "seed", "planning_steps", "control_steps", "survey_images", "candidates",
-        "particles", "detect_prob", "kernel", "motion_rule", "estimator", "detect_rule",
-        "detect_range_m", "nerf_steps", "pretrain_steps", "pretrain_nerf_steps",
-        "nerf_profile", "device", "precision")},
-    "lambda_": "--lambda",
-    "record_images": "--images",
-}
 
 
 def _flag(name: str) -> str:
