@@ -16,9 +16,25 @@ BOXES = [
 ]
 
 
+# Four walls, 20 m thick, around a 60 m courtyard off the boxes: free cells no walker
+# reaches (CityMap.walkable leaves them out).
+COURTYARD_WALLS = [
+    (80, 80, 180, 100, 30),
+    (80, 160, 180, 180, 30),
+    (80, 100, 100, 160, 30),
+    (160, 100, 180, 160, 30),
+]
+
+
 @pytest.fixture(scope="session")
 def small_city():
     return box_city(BOXES)
+
+
+@pytest.fixture(scope="session")
+def courtyard_city():
+    """The small city with a sealed courtyard: 6 x 6 free cells off the walkable ones."""
+    return box_city(BOXES + COURTYARD_WALLS)
 
 
 # An episode of 30 control steps at 64 px: seconds, with every part exercised. Tests that

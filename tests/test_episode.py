@@ -10,6 +10,7 @@ from activescout.episode.runner import run_episode
 from activescout.errors import UserError
 from activescout.recording.mcap_log import read_log
 from activescout.recording.topics import CAMERA_RGB, PLAN_TOPICS, STEP_TOPICS
+from activescout.tracking import FILTER_CELLS
 
 
 @pytest.mark.slow
@@ -165,3 +166,18 @@ def test_filter_and_planner_options_change_the_run(tmp_path, small_city, tiny_co
             "errors": pd.read_csv(tmp_path / name / "metrics.csv").filter(like="error_m_"),
             "scores": pd.read_csv(tmp_path / name / "planning.csv")["score"]}
     assert not tables["option"][table].equals(tables["default"][table])
+
+
+def test_filters_on_the_walkable_cells_change_the_run_where_a_courtyard_is_sealed(
+        tmp_path, courtyard_city, tiny_config):
+    """``filter_cells=walkable`` takes the sealed courtyard's share out of every prior,
+    so the errors move; an unknown value is refused with the choices named."""
+    errors = {}
+    for cells in FILTER_CELLS:
+        run_episode(tiny_config.override(filter_cells=cells), tmp_path / cells,
+                    city=courtyard_city)
+        errors[cells] = pd.read_csv(tmp_path / cells / "metrics.csv").filter(like="error_m_")
+    assert not errors["walkable"].equals(errors["free"])
+    with pytest.raises(UserError, match="unknown filter_cells 'roofs'; choose one of free, "
+                                        "walkable"):
+        tiny_config.override(filter_cells="roofs")

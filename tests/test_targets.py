@@ -253,3 +253,17 @@ def test_active_transition_is_the_policys_own_move(city):
         assert np.linalg.norm(predicted_m - walked_m) < tolerance_m
     everything_seen = policy.transition(np.ones(grid.n_cells, bool))
     np.testing.assert_array_equal(everything_seen.toarray(), np.eye(grid.n_cells))  # all stay
+
+
+def test_targets_start_on_the_walkable_cells_never_in_a_sealed_courtyard(courtyard_city):
+    """``CityMap.walkable``: the free cells of the ground graph's largest component. The
+    courtyard's 6 x 6 cells are free and sealed off by its walls; every start cell, over
+    many draws, is walkable."""
+    grid, walkable = courtyard_city.grid, courtyard_city.walkable
+    sealed = grid.free & ~walkable
+    centres = grid.centres_m[sealed][:, :2]
+    assert sealed.sum() == 36 and centres.min() == 105.0 and centres.max() == 155.0
+    policy = make_target_policy("stationary")
+    starts = np.concatenate([policy.reset(np.random.default_rng(seed), courtyard_city, 50)
+                             for seed in range(20)])
+    assert walkable[starts].all()

@@ -114,6 +114,31 @@ def test_estimate_of_a_stationary_seen_target_converges(city):
     assert max(errors[10:]) < 10.0  # a missed detection does not lose it
 
 
+@pytest.mark.parametrize("rule", ["mass-keeping", "masked"])
+def test_filters_on_the_walkable_cells_put_no_mass_in_a_sealed_courtyard(courtyard_city,
+                                                                          rule):
+    """With ``support`` the priors, the motion step and the updates stay on the cells a
+    target can be in; without it a sealed courtyard holds its share of every prior."""
+    grid, walkable = courtyard_city.grid, courtyard_city.walkable
+    sealed = grid.free & ~walkable
+    on_free = GridBayesFilter(grid, 1, corner_ring_kernel(), motion_rule=rule)
+    on_walkable = GridBayesFilter(grid, 1, corner_ring_kernel(), motion_rule=rule,
+                                  support=walkable)
+    np.testing.assert_allclose(on_walkable.weights[0, walkable], 1.0 / walkable.sum())
+    assert on_free.weights[0, sealed].sum() == pytest.approx(sealed.sum() / grid.free.sum())
+    near_wall = {0: np.array([90.0, 130.0])}  # in the west wall: the nearest cells are free
+    for bank in (on_free, on_walkable):
+        bank.add_filter()
+        for step in range(12):
+            bank.predict()
+            bank.update(region_mask(grid, -200, 0, -200, 200), near_wall if step == 3 else {})
+    assert on_free.weights[:, sealed].sum(axis=1).min() > 1e-4  # the masked rule drains it
+    assert np.all(on_walkable.weights[:, ~walkable] == 0)
+    np.testing.assert_allclose(on_walkable.weights.sum(axis=1), 1.0, rtol=1e-12)
+    with pytest.raises(ValueError, match="subset"):
+        GridBayesFilter(grid, 1, corner_ring_kernel(), support=np.ones(grid.n_cells, bool))
+
+
 def test_all_zero_row_resets_to_uniform(city):
     grid = city.grid
     bank = GridBayesFilter(grid, 1, corner_ring_kernel(), detect_prob=1.0)

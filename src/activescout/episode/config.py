@@ -26,6 +26,7 @@ from activescout.tracking import (
     DEFAULT_KERNEL,
     DEFAULT_MOTION_RULE,
     ESTIMATORS,
+    FILTER_CELLS,
     KERNELS,
     MOTION_RULES,
     NEGATIVE_UPDATES,
@@ -143,6 +144,10 @@ class EpisodeConfig:
     # the prior of the spare made when a target is found: "uniform" (the paper's: the
     # misses so far are forgotten) or "inherit" (the old spare's; tracking.tracker)
     spare_prior: str = "uniform"
+    # where the filters put a target (tracking.FILTER_CELLS): "free" (every cell outside a
+    # building, the paper's grid) or "walkable" (the cells targets are drawn on and walk:
+    # maps.city.CityMap.walkable; no mass on courtyards sealed off by buildings)
+    filter_cells: str = "free"
     objective_score: str = "exact"  # OBJECTIVE_SCORES
     choice: str = ""  # "" = the objective's own rule: proportional for MI, argmax for MAP
     choice_temperature: float = 1.0  # of the softmax choice rule
@@ -197,6 +202,7 @@ class EpisodeConfig:
             ("joint", JOINT_RULES),
             ("spare_rows", SPARE_ROWS),
             ("spare_prior", SPARE_PRIORS),
+            ("filter_cells", FILTER_CELLS),
             ("filter_sees", FILTER_SEES),
             ("planner_sees", FILTER_SEES),
         ):

@@ -82,6 +82,7 @@ class Episode:
             motion_rule=config.motion_rule,
             negative_update=config.negative_update,
             spare_prior=config.spare_prior,
+            support=city.walkable if config.filter_cells == "walkable" else None,
         )
         self.targets = target_policy_for(config)
         self.seen = SeenBuffer(city.grid.n_cells)

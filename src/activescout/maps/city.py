@@ -14,10 +14,12 @@ import os
 import shutil
 import tempfile
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse import csgraph
 import shapely
 import trimesh
 from shapely.geometry import Polygon
@@ -84,6 +86,16 @@ class CityMap:
     @property
     def name(self) -> str:
         return self.scene.name
+
+    @cached_property
+    def walkable(self) -> np.ndarray:
+        """(N,) bool over the grid's cells: the free cells of the ground graph's largest
+        connected component, where targets stand and walk (a courtyard sealed off by
+        buildings is free, and no place a target can walk to)."""
+        _, labels = csgraph.connected_components(self.graph, directed=False)
+        free = self.grid.free
+        counts = np.bincount(labels[free], minlength=labels.max() + 1)
+        return free & (labels == counts.argmax())
 
     @property
     def bounds_m(self) -> np.ndarray:

@@ -37,14 +37,13 @@ class TargetPolicy:
     name = "base"
 
     def reset(self, rng: np.random.Generator, city: CityMap, n_targets: int) -> np.ndarray:
-        """Distinct start cells, uniform over the free cells of the graph's largest
-        connected component (cells a walker can leave; a courtyard sealed off by
-        buildings is not a place a target can walk to). Returns (m,) int cell indices."""
+        """Distinct start cells, uniform over the city's walkable cells
+        (:attr:`~activescout.maps.city.CityMap.walkable`). Returns (m,) int cell indices."""
         if n_targets < 0:
             raise ValueError(f"n_targets must be >= 0, got {n_targets}")
         self.graph: sp.csr_matrix = city.graph.tocsr()
         self.n_cells = city.grid.n_cells
-        self.walkable = _largest_component(self.graph, city.grid.free)
+        self.walkable = city.walkable
         nodes = np.flatnonzero(self.walkable)
         if n_targets > len(nodes):
             raise ValueError(
@@ -324,13 +323,6 @@ def trace_path(predecessors: np.ndarray, source: int, goal: int) -> list[int]:
     if node != source:
         raise ValueError(f"goal {goal} is not reachable from {source}")
     return path[::-1]
-
-
-def _largest_component(graph: sp.csr_matrix, free: np.ndarray) -> np.ndarray:
-    """(N,) bool: free cells of the largest connected component of the ground graph."""
-    _, labels = csgraph.connected_components(graph, directed=False)
-    counts = np.bincount(labels[free], minlength=labels.max() + 1)
-    return free & (labels == counts.argmax())
 
 
 class SeenBuffer:

@@ -2,7 +2,8 @@
 
 The weights are one ``(F, N)`` array: F filters over the N cells of a
 :class:`~activescout.maps.FilterGrid` (flattened row-major over ``(ny, nx)``). Cells
-inside buildings hold zero, every row sums to 1. Every operation works on the whole
+inside buildings hold zero (and every cell off the filters' ``support``, where one is
+given: "free" below means on it), every row sums to 1. Every operation works on the whole
 bank at once (no loop over filters or cells).
 
 Motion rules (:data:`MOTION_RULES`, one predict step = one application of the kernel):
@@ -52,6 +53,9 @@ NEGATIVE_UPDATES = ("bayes", "reference")
 _REFERENCE_TRIALS, _REFERENCE_P = 10, 0.05
 MOTION_RULES = ("mass-keeping", "masked", "unmasked")
 DEFAULT_MOTION_RULE = "mass-keeping"
+#: Where the filters put a target (the episode's ``filter_cells``): every ``free`` cell
+#: (the paper's grid) or the ``walkable`` ones, where targets are drawn and walk.
+FILTER_CELLS = ("free", "walkable")
 #: Cells of the ``top500`` estimator.
 TOP_CELLS = 500
 ESTIMATORS = ("mean", "top500", "median")
@@ -96,12 +100,15 @@ class GridBayesFilter:
             detection lands on its own cell and, in part, the nearest neighbours.
         motion_rule: how :meth:`predict` treats buildings, one of :data:`MOTION_RULES`.
         negative_update: how :meth:`update` treats what was seen, :data:`NEGATIVE_UPDATES`.
+        support: (N,) bool, the cells a target can be in, a subset of the free cells
+            (e.g. :attr:`~activescout.maps.city.CityMap.walkable`); default every free
+            cell. The priors, the motion step and the detection likelihood stay on it.
     """
 
     def __init__(self, grid: FilterGrid, n_filters: int, kernel: np.ndarray,
                  detect_prob: float = 0.95, detection_sigma_m: float | None = None,
                  motion_rule: str = DEFAULT_MOTION_RULE,
-                 negative_update: str = "bayes") -> None:
+                 negative_update: str = "bayes", support: np.ndarray | None = None) -> None:
         if negative_update not in NEGATIVE_UPDATES:
             raise ValueError(f"unknown negative update {negative_update!r}; choose one of "
                              f"{', '.join(NEGATIVE_UPDATES)}")
@@ -113,7 +120,11 @@ class GridBayesFilter:
             raise ValueError(f"n_filters must be >= 0, got {n_filters}")
         if not 0.0 < detect_prob <= 1.0:
             raise ValueError(f"detect_prob must be in (0, 1], got {detect_prob}")
-        if not grid.free.any():
+        support = grid.free if support is None else np.asarray(support, dtype=bool)
+        if support.shape != grid.free.shape or (support & ~grid.free).any():
+            raise ValueError(f"the filters' support must be a subset of the grid's "
+                             f"{grid.free.shape[0]} free cells")
+        if not support.any():
             raise ValueError("the filter grid has no free cell; every cell is inside a building")
         self.grid = grid
         self.kernel = validate_kernel(kernel)
@@ -125,7 +136,7 @@ class GridBayesFilter:
             raise ValueError(f"detection_sigma_m must be positive, got {detection_sigma_m}")
         self.motion_rule = motion_rule
         self.negative_update = negative_update
-        self._free = grid.free.astype(np.float64)  # (N,)
+        self._free = support.astype(np.float64)  # (N,) where a target can be
         self._uniform = self._free / self._free.sum()
         self._weights = np.tile(self._uniform, (n_filters, 1))
         self._reach, self._stuck = self._free_reach()

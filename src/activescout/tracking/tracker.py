@@ -27,7 +27,7 @@ class MultiTargetTracker:
     """Filters keyed by target id, always with one spare (the last row).
 
     Args:
-        grid, kernel, detect_prob, detection_sigma_m, motion_rule, negative_update: as for
+        grid, kernel, detect_prob, detection_sigma_m, motion_rule, negative_update, support: as for
             :class:`~activescout.tracking.filter.GridBayesFilter`.
         spare_prior: one of :data:`SPARE_PRIORS`.
     """
@@ -41,13 +41,14 @@ class MultiTargetTracker:
         motion_rule: str = DEFAULT_MOTION_RULE,
         negative_update: str = "bayes",
         spare_prior: str = "uniform",
+        support: np.ndarray | None = None,
     ) -> None:
         if spare_prior not in SPARE_PRIORS:
             raise ValueError(f"unknown spare prior {spare_prior!r}; choose one of "
                              f"{', '.join(SPARE_PRIORS)}")
         self.spare_prior = spare_prior
         self.bank = GridBayesFilter(grid, 1, kernel, detect_prob, detection_sigma_m,
-                                    motion_rule, negative_update)
+                                    motion_rule, negative_update, support)
         self._row_of: dict[int, int] = {}
         self._row_ids: list[int | None] = [None]
 
