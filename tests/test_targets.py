@@ -267,3 +267,39 @@ def test_targets_start_on_the_walkable_cells_never_in_a_sealed_courtyard(courtya
     starts = np.concatenate([policy.reset(np.random.default_rng(seed), courtyard_city, 50)
                              for seed in range(20)])
     assert walkable[starts].all()
+
+
+def _argpartition_ties(first: str):
+    """An np.argpartition that breaks ties by the lowest or the highest index: two
+    stand-ins for numpy's CPU-specific selection kernels (a full stable sort is a valid
+    partition for every kth)."""
+    def argpartition(a, kth, axis=-1):
+        if first == "low":
+            return np.argsort(a, axis=axis, kind="stable")
+        n = np.shape(a)[axis]
+        return n - 1 - np.argsort(np.flip(a, axis), axis=axis, kind="stable")
+    return argpartition
+
+
+@pytest.mark.parametrize("name", ["active", "evasive"])
+def test_hiding_targets_goals_do_not_depend_on_how_numpy_breaks_ties(city, name, monkeypatch):
+    """The goal is drawn among the k nearest unseen cells; on a grid the k-th nearest
+    is mostly a tie (with nothing seen, the 20th cell is on the ring of 8 at sqrt(5)
+    cells). The set must not depend on the tie order of numpy's selection kernel, which
+    differs between CPUs, or the same seed gives another run on another CPU."""
+    seen = np.zeros(city.grid.n_cells, bool)
+    real_argpartition = np.argpartition
+    goals, sets = {}, {}
+    for first in ("low", "high"):
+        argpartition = _argpartition_ties(first)
+        monkeypatch.setattr(np, "argpartition", argpartition)
+        monkeypatch.setattr(np, "partition", lambda a, kth, axis=-1, f=argpartition:
+                            np.take_along_axis(a, f(a, kth, axis), axis=axis))
+        policy, hist = run(city, name, seed=11, steps=31, seen=seen)
+        goals[first] = policy.goals.copy()
+        d = np.linalg.norm(city.grid.centres_m[None] - city.grid.centres_m[hist[0]][:, None],
+                           axis=-1)
+        sets[first] = np.sort(argpartition(d, 19, axis=1)[:, :20], axis=1)
+    monkeypatch.setattr(np, "argpartition", real_argpartition)
+    assert (sets["low"] != sets["high"]).any(), "no tie at the 20th cell: the test tests nothing"
+    np.testing.assert_array_equal(goals["low"], goals["high"])

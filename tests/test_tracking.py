@@ -324,6 +324,16 @@ def test_top500_estimator_is_the_renormalised_mean_of_the_heaviest_cells(city):
         bank.estimate("mode")
 
 
+def test_top500_estimator_takes_the_lowest_cells_at_a_tie(city):
+    """A fresh filter is uniform: every cell ties, and the 500 cells must be the same on
+    every CPU (numpy's selection kernel, which differs between CPUs, does not choose
+    them): the first 500 free cells in grid order."""
+    grid = city.grid
+    bank = GridBayesFilter(grid, 1, corner_ring_kernel())
+    first = np.flatnonzero(grid.free)[:500]
+    np.testing.assert_allclose(bank.estimate("top500")[0], grid.centres_m[first].mean(axis=0))
+
+
 def test_median_estimator_minimises_the_expected_distance(city):
     grid = city.grid
     bank = GridBayesFilter(grid, 2, corner_ring_kernel())

@@ -25,6 +25,8 @@ from scipy import ndimage
 from scipy.sparse import csgraph
 from scipy.spatial import cKDTree
 
+from activescout.selection import k_smallest
+
 if TYPE_CHECKING:  # for annotations only: maps.city imports trimesh
     from activescout.maps.city import CityMap
 
@@ -229,8 +231,7 @@ class ActiveHiding(TargetPolicy):
         # (m, U) distances from every target to every unseen cell, in one expression.
         d_m = np.linalg.norm(self.centres_m[unseen][None] - self.centres_m[cells][:, None], axis=-1)
         k = min(self.k_nearest, len(unseen))
-        nearest = np.argpartition(d_m, k - 1, axis=1)[:, :k]  # (m, k), any order
-        nearest.sort(axis=1)  # the draw below must not depend on argpartition's order
+        nearest = k_smallest(d_m, k)  # (m, k): the same cells on every CPU
         pick = nearest[np.arange(len(cells)), rng.integers(0, k, size=len(cells))]
         self.goals = unseen[pick]
         _, pred = csgraph.dijkstra(self.graph, indices=cells, return_predecessors=True)
@@ -291,7 +292,7 @@ class EvasiveHiding(_PathFollower):
         if not len(candidates):
             return -1
         k = min(self.k_nearest, len(candidates))
-        nearest = candidates[np.argpartition(dist[candidates], k - 1)[:k]]
+        nearest = candidates[k_smallest(dist[candidates][None], k)[0]]
         return int(rng.choice(nearest))
 
     def _fallback(self, cells, rng):

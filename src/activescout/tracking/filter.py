@@ -43,6 +43,7 @@ import numpy as np
 from scipy import ndimage
 
 from activescout.maps.grid import FilterGrid
+from activescout.selection import k_smallest
 from activescout.tracking.kernels import validate_kernel
 
 #: Rows whose mass falls below this after an update are treated as all-zero.
@@ -176,7 +177,7 @@ class GridBayesFilter:
                 f"unknown estimator {estimator!r}; choose one of {', '.join(ESTIMATORS)}"
             )
         k = min(TOP_CELLS, self.grid.n_cells)
-        top = np.argpartition(self._weights, self.grid.n_cells - k, axis=1)[:, -k:]  # (F, k)
+        top = k_smallest(-self._weights, k)  # (F, k) heaviest cells, the same on every CPU
         w = np.take_along_axis(self._weights, top, axis=1)
         mass = w.sum(axis=1, keepdims=True)
         w = np.divide(w, mass, out=np.full_like(w, 1.0 / k), where=mass > 0)
