@@ -86,12 +86,13 @@ def test_unknown_names_list_the_valid_ones(field, value):
 
 
 def test_scored_views_delay():
-    c = EpisodeConfig()
+    c = EpisodeConfig(leg_views=0)
     assert c.scored_views_delay == 0
     every_step = c.override(predict_every=1)
     assert every_step.override(score_predicted=True).scored_views_delay == 25  # mid final turn
     assert every_step.override(score_predicted=True, leg_views=4).scored_views_delay == 15
     assert c.override(score_predicted=True).scored_views_delay == 2  # motion steps: 25 / 10
+    assert EpisodeConfig(score_predicted=True).scored_views_delay == 2  # the leg's: 15 / 10
     assert c.override(score_predicted=True, target_policy="stationary").scored_views_delay == 0
 
 

@@ -25,7 +25,7 @@ REFERENCE_FIELDS = {
     "motion_rule": "unmasked",
     "estimator": "top500",
     "negative_update": "reference",
-    "camera_sweep": "reference",
+    "leg_views": 0,
     "survey": "reference",
     "candidates": 15,
     "particles": 1,

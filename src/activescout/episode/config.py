@@ -88,7 +88,9 @@ class EpisodeConfig:
     planning_steps: int = 40
     control_steps: int = 30
     turn_steps: int = 10  # of each leg's control steps, those spent on the final yaw turn
-    camera_sweep: str = "turn"  # planning.trajectory.CAMERA_SWEEPS: turn or reference
+    # planning.trajectory.CAMERA_SWEEPS: reference (the reference code's: the yaw sweeps a
+    # full turn over the leg and the final views) or turn (a final turn only)
+    camera_sweep: str = "reference"
     seen_reset_every: int = 10  # planning steps between resets of the active targets' buffer
     seen_reset: str = "before"  # when in the planning step (SEEN_RESETS)
     # sensing
@@ -149,10 +151,13 @@ class EpisodeConfig:
     # maps.city.CityMap.walkable; no mass on courtyards sealed off by buildings)
     filter_cells: str = "free"
     objective_score: str = "exact"  # OBJECTIVE_SCORES
-    choice: str = ""  # "" = the objective's own rule: proportional for MI, argmax for MAP
+    # "" = the objective's own rule (planning.objectives.OBJECTIVES): argmax for the exact
+    # objectives, the two-stage softmax for reference-mi; "proportional" is the paper's
+    choice: str = ""
     choice_temperature: float = 1.0  # of the softmax choice rule
-    # a scout that earns its information (options, the paper's rule by default):
-    leg_views: int = 0  # views scored on the way to a candidate too (0: its final turn only)
+    # views scored on the way to a candidate too, as the camera sweep will take them
+    # (0: its final turn only, the paper's rule)
+    leg_views: int = 4
     # score against the filters predicted forward to the time of the scored views
     score_predicted: bool = False
     # resolution of the depth renders that decide which cells a view sees; 0 = the

@@ -448,7 +448,7 @@ class ReferenceMap(Objective):
 OBJECTIVES: dict[str, Objective] = {
     o.name: o
     for o in (
-        MutualInformation("mi", "proportional", scene_terms=True),
+        MutualInformation("mi", "argmax", scene_terms=True),
         ExpectedDetections("map", "argmax", scene_terms=False),
         VarianceReduction("var", "argmax", scene_terms=False),
         ErrorReduction("err", "argmax", scene_terms=False),
