@@ -68,6 +68,20 @@ def test_the_default_game_is_the_reference_protocol_with_the_principled_filter()
     assert c.override(target_policy="stationary", predict_stationary=True).predicts
 
 
+def test_the_default_scout_scores_its_whole_flight_and_takes_the_best(tmp_path):
+    from activescout.planning.objectives import OBJECTIVES
+
+    c = EpisodeConfig(policy="gt-mi")
+    assert (c.camera_sweep, c.leg_views, c.choice) == ("reference", 4, "")
+    assert OBJECTIVES[c.objective].choice_rule == "argmax"
+    # the paper's rule stays three fields away, as docs/results.md gives it
+    path = tmp_path / "paper.toml"
+    path.write_text('camera_sweep = "turn"\nleg_views = 0\nchoice = "proportional"\n')
+    paper = c.override(**load_config_file(path))
+    assert (paper.camera_sweep, paper.leg_views, paper.choice) == ("turn", 0, "proportional")
+    assert paper.scored_views_delay == c.scored_views_delay == 0
+
+
 @pytest.mark.parametrize("rule, resets", [("before", [10, 20, 30]), ("reference", [1, 11, 21, 31])])
 def test_seen_buffer_reset_timing(rule, resets):
     c = EpisodeConfig(seen_reset=rule)
