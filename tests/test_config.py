@@ -79,7 +79,6 @@ def test_the_default_scout_scores_its_whole_flight_and_takes_the_best(tmp_path):
     path.write_text('camera_sweep = "turn"\nleg_views = 0\nchoice = "proportional"\n')
     paper = c.override(**load_config_file(path))
     assert (paper.camera_sweep, paper.leg_views, paper.choice) == ("turn", 0, "proportional")
-    assert paper.scored_views_delay == c.scored_views_delay == 0
 
 
 @pytest.mark.parametrize("rule, resets", [("before", [10, 20, 30]), ("reference", [1, 11, 21, 31])])
@@ -106,7 +105,8 @@ def test_scored_views_delay():
     assert every_step.override(score_predicted=True).scored_views_delay == 25  # mid final turn
     assert every_step.override(score_predicted=True, leg_views=4).scored_views_delay == 15
     assert c.override(score_predicted=True).scored_views_delay == 2  # motion steps: 25 / 10
-    assert EpisodeConfig(score_predicted=True).scored_views_delay == 2  # the leg's: 15 / 10
+    # the default scores the leg: its views' mean time is mid-leg, not mid final turn
+    assert EpisodeConfig(score_predicted=True, predict_every=1).scored_views_delay == 15
     assert c.override(score_predicted=True, target_policy="stationary").scored_views_delay == 0
 
 

@@ -2,15 +2,17 @@
 
 Shapes: ``weights`` (F, N) posterior of F filters over N grid cells (rows sum to 1);
 ``visibility`` (C, N) the probability in [0, 1] that a target in each cell would be in
-view of candidate C (for the planner: the union over the final yaw turn, averaged
-over the candidate's pose particles). Both exact objectives are two matrix products,
-so 100 candidates x 5 filters x 8000 cells cost a few milliseconds.
+view of candidate C (for the planner: the union over the final yaw turn and the
+turns scored along the leg, averaged over the candidate's pose particles). Both exact
+objectives are two matrix products, so 100 candidates x 5 filters x 8000 cells cost a
+few milliseconds.
 
 An :class:`Objective` is what a scout policy's second half names (``gt-mi``: the
 ``mi`` objective over the known map); :data:`OBJECTIVES` is the registry:
 
 * ``mi``: the exact mutual information of the detect / no-detect outcome, plus the
-  belief's scene information; drawn in proportion to the score (the paper).
+  belief's scene information; argmax (the paper draws in proportion to the score:
+  ``choice = "proportional"``).
 * ``map``: the expected number of detections, argmax (the paper's greedy baseline).
 * ``var``: the expected reduction of each filter's posterior variance (m^2) by the
   detect / no-detect outcome, argmax: the one-step Bayes risk of the squared

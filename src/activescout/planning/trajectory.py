@@ -400,8 +400,9 @@ def _yaw_turn(goal_pose: np.ndarray, turn_steps: int, wobble_deg: float,
     return np.column_stack([np.repeat(goal_pose[None, :3], turn_steps, 0), yaw, pitch])
 
 
-#: Camera rules of a leg: ``turn`` (ours: the yaw goes the short way to the goal yaw, then
-#: a full turn with the pitch wobbling) or ``reference`` (:func:`reference_camera_sweep`).
+#: Camera rules of a leg: ``turn`` (the paper's: the yaw goes the short way to the goal
+#: yaw, then a full turn with the pitch wobbling) or ``reference`` (the default,
+#: :func:`reference_camera_sweep`).
 CAMERA_SWEEPS = ("turn", "reference")
 
 
