@@ -181,3 +181,27 @@ def test_filters_on_the_walkable_cells_change_the_run_where_a_courtyard_is_seale
     with pytest.raises(UserError, match="unknown filter_cells 'roofs'; choose one of free, "
                                         "walkable"):
         tiny_config.override(filter_cells="roofs")
+
+
+def test_the_true_map_audit_records_the_scores_gt_would_give_and_changes_nothing(
+        tmp_path, small_city, tiny_config):
+    """For a gt-* scout the audit scores the same candidates over the same map, so its
+    column equals the scout's own; the run itself (errors, scores) is unchanged."""
+    tables = {}
+    for name, audit in (("plain", False), ("audited", True)):
+        run_episode(tiny_config.override(audit_true_map=audit), tmp_path / name,
+                    city=small_city)
+        tables[name] = {"errors": pd.read_csv(tmp_path / name / "metrics.csv").filter(like="error"),
+                        "planning": pd.read_csv(tmp_path / name / "planning.csv")}
+    pd.testing.assert_frame_equal(tables["plain"]["errors"], tables["audited"]["errors"])
+    plain, audited = tables["plain"]["planning"], tables["audited"]["planning"]
+    assert "detection_sum_true" not in plain.columns
+    pd.testing.assert_frame_equal(plain, audited.drop(columns="detection_sum_true"))
+    np.testing.assert_allclose(audited["detection_sum_true"], audited["detection_sum"],
+                               rtol=1e-12)
+    assert audited["detection_sum"].max() > 0
+
+
+def test_the_audit_is_refused_for_a_scout_that_scores_nothing(tiny_config):
+    with pytest.raises(UserError, match="audit_true_map needs a scout that scores views"):
+        tiny_config.override(policy="gt-random", audit_true_map=True)

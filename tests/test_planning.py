@@ -553,3 +553,32 @@ def test_leg_views_add_what_the_scout_sees_on_its_way(wall_city):
                                             np.random.default_rng(0), start_pose=start)
     assert np.all(leg.detection_terms >= turn.detection_terms - 1e-12)
     assert np.any(leg.detection_terms > turn.detection_terms)
+
+
+class _BlindBelief(_CountingBelief):
+    """The wall city's free space, but no view sees any cell (a belief far from the truth)."""
+
+    def visible_cells_turn(self, poses):
+        self.rendered += len(poses)
+        return np.zeros((len(poses), self.city.grid.n_cells))
+
+
+def test_the_audit_scores_the_same_candidates_over_the_truth_and_leaves_the_choice(wall_city):
+    start = np.array([-150.0, 0.0, 100.0, 0.0, -30.0])
+    weights = np.full((2, wall_city.grid.n_cells), 1.0 / wall_city.grid.n_cells)
+    planner = _planner("mi", leg_views=2)
+    plain_rng, audited_rng = np.random.default_rng(4), np.random.default_rng(4)
+    plain = planner.plan(_BlindBelief(wall_city), weights, wall_city.scene, plain_rng,
+                         start_pose=start)
+    truth = _CountingBelief(wall_city)
+    audited = planner.plan_joint(_BlindBelief(wall_city), weights, wall_city.scene,
+                                 audited_rng, 1, start_poses=start[None], audit=truth)[0]
+    assert plain.true_detection_terms is None
+    assert audited.chosen == plain.chosen
+    np.testing.assert_array_equal(audited.scores, plain.scores)
+    assert plain_rng.random() == audited_rng.random()  # the audit drew nothing
+    assert np.all(audited.detection_terms < 1e-12)  # the blind belief sees nothing...
+    assert audited.true_detection_terms.shape == audited.detection_terms.shape
+    assert np.all(audited.true_detection_terms > 0)  # ...the truth sees half the cells
+    # the audit renders the turns and the legs of the same candidates: 6 x (2 + 2)
+    assert truth.rendered <= 6 * 2 + 6 * 2 and truth.rendered > 6 * 2

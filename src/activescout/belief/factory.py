@@ -30,9 +30,15 @@ def make_belief(config: EpisodeConfig, world: World,
     variant's pretraining flight and the episode after it learn one NeRF, each with its
     own steps per phase)."""
     if not config.uses_nerf:
-        visibility = config.visibility_intrinsics(world.visibility_intrinsics)
-        return GroundTruthMap(world, visibility, config.n_yaws, sees=config.planner_sees)
+        return ground_truth_belief(config, world)
     return nerf_belief(config, world.city, continues)
+
+
+def ground_truth_belief(config: EpisodeConfig, world: World) -> GroundTruthMap:
+    """The known map as a ``gt-*`` scout of ``config`` sees it (also the audit of a
+    NeRF scout's scores, ``audit_true_map``)."""
+    visibility = config.visibility_intrinsics(world.visibility_intrinsics)
+    return GroundTruthMap(world, visibility, config.n_yaws, sees=config.planner_sees)
 
 
 def nerf_belief(config: EpisodeConfig, city: CityMap,

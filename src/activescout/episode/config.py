@@ -160,6 +160,10 @@ class EpisodeConfig:
     leg_views: int = 4
     # score against the filters predicted forward to the time of the scored views
     score_predicted: bool = False
+    # also score every candidate's detection term over the true map, as gt-* would
+    # (planning.csv ``detection_sum_true``): how far a NeRF scout's visibility is from
+    # the truth. Read-only: it consumes no random draw, so the run is otherwise the same
+    audit_true_map: bool = False
     # resolution of the depth renders that decide which cells a view sees; 0 = the
     # simulator's default (sim.world.VISIBILITY_PX, chosen by its agreement with ray casts)
     visibility_px: int = 0
@@ -230,6 +234,9 @@ class EpisodeConfig:
         _require(self.planner_sees == "point" or not self.uses_nerf,
                  f"planner_sees=sprite needs a gt-* policy, got {self.policy!r}: the NeRF "
                  "belief's visibility has the 1 px rule only")
+        _require(not self.audit_true_map or OBJECTIVES[self.objective].needs_visibility,
+                 f"audit_true_map needs a scout that scores views, got {self.policy!r} "
+                 "(its draw is uniform: there is no score to audit)")
         _require(self.cell_altitude_m >= 0,
                  f"cell_altitude_m must be >= 0 (0: the targets' altitude), got "
                  f"{self.cell_altitude_m}")

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from activescout.belief.base import SceneBelief
+from activescout.belief.factory import ground_truth_belief
 from activescout.episode.config import EpisodeConfig
 from activescout.episode.scouts import closest_pair_m, survey_starts
 from activescout.episode.survey import reference_survey_poses, survey_poses
@@ -103,6 +104,8 @@ class Episode:
             control_steps=config.control_steps,
             turn_steps=config.turn_steps,
         )
+        #: the true map, scoring the same candidates for planning.csv (audit_true_map)
+        self.audit = ground_truth_belief(config, world) if config.audit_true_map else None
         self.recorder = recorder
         # The camera images feed only a learning belief and the log; without either the
         # simulator needs no render (detections and seen cells come from line of sight).
@@ -249,6 +252,7 @@ class Episode:
                 order=[(first + j) % cfg.scouts for j in range(cfg.scouts)],
                 joint=cfg.joint, separation_m=cfg.scout_separation_m,
                 trajectory_for=lambda _k, start, goal: self._trajectory(start, goal),
+                audit=self.audit,
             )
         with timer("trajectory"):
             legs = np.stack([self._clear_of_buildings(plan.trajectory.poses, start)

@@ -47,6 +47,9 @@ class Plan:
     hold_pose: np.ndarray | None = None
     #: chosen candidates dropped because their trajectories broke the separation
     rejected: int = 0
+    #: (W, F) the detection terms over the true map (``plan_joint``'s ``audit``): each
+    #: candidate alone against the filters, as a gt-* scout would score it; None unaudited
+    true_detection_terms: np.ndarray | None = None
 
     @property
     def goal(self) -> np.ndarray:
@@ -114,6 +117,7 @@ class ScoutPlanner:
         joint: str = "greedy",
         separation_m: float = 0.0,
         trajectory_for: TrajectoryFn | None = None,
+        audit: SceneBelief | None = None,
     ) -> list[Plan]:
         """One plan per scout (in scout order), each as :meth:`plan` scores them.
 
@@ -133,7 +137,10 @@ class ScoutPlanner:
         joint-observation gain for ``mi`` and ``var``; the objective's docstring says
         which and why), plus its own scene term. ``joint="independent"``: every scout
         scores its candidates alone against the same filters (two scouts may pick the
-        same view), the baseline the greedy rule must beat."""
+        same view), the baseline the greedy rule must beat.
+
+        ``audit``: a second belief (the true map) that scores the same candidates
+        (:meth:`_audit`) without touching the choice or ``rng``."""
         order = list(range(n_scouts)) if order is None else list(order)
         particles = np.stack([self._sample(belief, scene, weights, rng)
                               for _ in range(n_scouts)])
@@ -167,8 +174,30 @@ class ScoutPlanner:
             if own_visibility is not None and not plan.held:
                 chosen_views.append(own_visibility[plan.chosen].mean(axis=0))
         out = [plans[k] for k in range(n_scouts)]
+        if audit is not None:
+            for plan, start in zip(out, starts if starts is not None else [None] * n_scouts,
+                                   strict=True):
+                self._audit(plan, audit, weights, start)
         out[0].seconds = seconds  # the planning step's timings, once
         return out
+
+    def _audit(self, plan: Plan, audit: SceneBelief, weights: np.ndarray,
+               start_pose: np.ndarray | None) -> None:
+        """Set ``plan.true_detection_terms``: the detection term of each of its
+        candidates (its turn and, with ``leg_views``, its leg) with ``audit``'s visibility,
+        alone against ``weights``; NaN for a scout that held. A fixed generator, so the
+        episode's draws are untouched (only the reference objectives draw at all)."""
+        n_waypoints, n_particles = plan.particles.shape[:2]
+        if plan.held:
+            plan.true_detection_terms = np.full((n_waypoints, len(weights)), np.nan)
+            return
+        starts = None if start_pose is None else np.asarray(start_pose, dtype=float)[None]
+        visibility = self._visibility(audit, plan.particles[None], starts, weights.shape[1])[0]
+        flat = visibility.reshape(n_waypoints * n_particles, -1)
+        terms = self.objective.gain(weights, flat, np.zeros((0, flat.shape[1])),
+                                    self.detect_prob, self.false_alarm_prob,
+                                    np.random.default_rng(0), cells_xy_m=self.cells_xy_m)
+        plan.true_detection_terms = terms.reshape(n_waypoints, n_particles, -1).mean(axis=1)
 
     def _reserved(self, plans: dict[int, Plan], before: list[int], after: list[int],
                   starts: np.ndarray | None) -> np.ndarray:
@@ -259,9 +288,9 @@ class ScoutPlanner:
         call for all scouts; with ``leg_views``, united with each scout's leg there."""
         if not self.objective.needs_visibility:  # a uniform draw: no view is rendered
             return None
-        n_scouts = len(particles)
         visibility = belief.visible_cells_turn(particles.reshape(-1, 5))
-        visibility = visibility.reshape(n_scouts, self.n_waypoints, self.n_particles, -1)
+        visibility = visibility.reshape(*particles.shape[:3], -1)
+        n_scouts = len(particles)
         if self.leg_views and start_poses is not None:
             on_way = np.stack([
                 leg_visibility(belief, start_poses[k], particles[k, :, 0], self.leg_views,
