@@ -582,3 +582,20 @@ def test_the_audit_scores_the_same_candidates_over_the_truth_and_leaves_the_choi
     assert np.all(audited.true_detection_terms > 0)  # ...the truth sees half the cells
     # the audit renders the turns and the legs of the same candidates: 6 x (2 + 2)
     assert truth.rendered <= 6 * 2 + 6 * 2 and truth.rendered > 6 * 2
+
+
+class _StrictTruth(_CountingBelief):
+    """Refuses to render a pose inside a building, as the simulator does."""
+
+    def visible_cells_turn(self, poses):
+        assert self.is_free(poses[:, :3]).all(), "rendered a pose inside a building"
+        return np.ones((len(poses), self.city.grid.n_cells))
+
+
+def test_a_candidate_inside_a_true_building_sees_nothing_and_is_not_rendered(wall_city):
+    from activescout.planning.planner import seen_from
+
+    poses = np.array([[0.0, 0.0, 100.0, 0.0, -30.0],  # inside the 200 m wall
+                      [-150.0, 0.0, 100.0, 0.0, -30.0]])
+    seen = seen_from(_StrictTruth(wall_city), poses, wall_city.grid.n_cells)
+    assert np.all(seen[0] == 0) and np.all(seen[1] == 1)

@@ -288,7 +288,9 @@ class ScoutPlanner:
         call for all scouts; with ``leg_views``, united with each scout's leg there."""
         if not self.objective.needs_visibility:  # a uniform draw: no view is rendered
             return None
-        visibility = belief.visible_cells_turn(particles.reshape(-1, 5))
+        # the candidates are drawn in the belief's free space; an audit's truth may hold a
+        # building there, where the scout would see nothing
+        visibility = seen_from(belief, particles.reshape(-1, 5), n_cells)
         visibility = visibility.reshape(*particles.shape[:3], -1)
         n_scouts = len(particles)
         if self.leg_views and start_poses is not None:
@@ -352,13 +354,19 @@ def leg_visibility(belief: SceneBelief, start_pose: np.ndarray, waypoints: np.nd
     fractions = np.arange(1, n_views + 1) / (n_views + 1)
     start = np.asarray(start_pose, dtype=np.float64)
     points = start + fractions[None, :, None] * (waypoints[:, None, :] - start)  # (W, L, 5)
-    flat = points.reshape(-1, 5)
-    free = np.asarray(belief.is_free(flat[:, :3]), dtype=bool)
-    seen = np.zeros((len(flat), n_cells))
-    if free.any():
-        seen[free] = belief.visible_cells_turn(flat[free])
+    seen = seen_from(belief, points.reshape(-1, 5), n_cells)
     missed = (1.0 - seen).reshape(len(waypoints), n_views, -1).prod(axis=1)
     return 1.0 - missed
+
+
+def seen_from(belief: SceneBelief, poses: np.ndarray, n_cells: int) -> np.ndarray:
+    """(n, N) the belief's visibility over a full yaw turn at each pose (n, 5); a pose the
+    belief calls occupied sees nothing (and is not rendered)."""
+    free = np.asarray(belief.is_free(poses[:, :3]), dtype=bool)
+    seen = np.zeros((len(poses), n_cells))
+    if free.any():
+        seen[free] = belief.visible_cells_turn(poses[free])
+    return seen
 
 
 def far_enough(waypoints: np.ndarray, taken: np.ndarray, separation_m: float) -> np.ndarray:
