@@ -114,3 +114,30 @@ def test_the_episode_config_picks_the_nerf_beliefs_visibility(city):
     assert nerf_belief(config.override(visibility="render"), city).visibility == "render"
     with pytest.raises(ValueError, match="unknown visibility 'voxels'"):
         _belief(city, nerf_belief(config, city).nerf, "voxels")
+
+
+def test_the_closed_surface_hides_what_the_truth_hides_and_no_street_beside_a_wall(
+        city, observed):
+    """Against the true map's line of sight from the same poses: the observed surface
+    closed by one voxel (the default) agrees with it on more cells than the surface
+    grown by one, which hides the cells beside every wall, and it sees almost nothing
+    the truth hides."""
+    from activescout.sim import World
+
+    nerf, poses = observed
+    poses = poses[city.is_free(poses[:, :3], clearance_m=0.0)]
+    truth = World(city, SCORING).visible_cells_turn(poses, n_yaws=4, intrinsics=SCORING)
+    rates = {}
+    for occluders in ("closed", "dilated"):
+        belief = NerfBelief(nerf, city.scene, city.grid, steps_per_phase=0,
+                            scoring_intrinsics=SCORING, occluders=occluders)
+        in_view = belief._in_fov_turn(poses)
+        ours = belief.visible_cells_turn(poses) > 0
+        rates[occluders] = ((ours == truth)[in_view].mean(), (ours & ~truth)[in_view].mean(),
+                            (truth & ~ours)[in_view].mean())
+    print({k: [round(float(x), 3) for x in v] for k, v in rates.items()})
+    (agree_closed, false_closed, _), (agree_dilated, _, missed_dilated) = (
+        rates["closed"], rates["dilated"])
+    assert agree_closed > agree_dilated + 0.02
+    assert false_closed < 0.02
+    assert missed_dilated > 0.05

@@ -52,6 +52,9 @@ SPRITE_PX = 8
 #: city mesh (``World``), the voxel march through the NeRF's surface grid (``NerfBelief``).
 VISIBILITY_METHODS = ("heightfield", "render")
 DEFAULT_VISIBILITY = "heightfield"
+#: What hides a cell from the NeRF scout's line of sight (belief/nerf.py says why closed
+#: is the default): its observed surfaces closed by one voxel, or grown by one
+NERF_OCCLUDERS = ("closed", "dilated")
 
 
 def sensing_ranges_m(

@@ -72,6 +72,7 @@ def nerf_belief(config: EpisodeConfig, city: CityMap,
                                        config.hfov_deg),
         detection_range_m=seen_range_m,
         visibility=config.visibility,
+        occluders=config.nerf_occluders,
         psnr_pixels=config.psnr_pixels,
         cell_altitude_m=config.cell_altitude_m,
     )

@@ -11,16 +11,25 @@
   with the simulator's kernel (:mod:`activescout.sim.heightfield`): exact per column and
   tens of times cheaper; ``render`` (the reference) samples each segment every voxel
   length through the 3-D grid, where space under a solid voxel that no camera saw
-  below stays clear. Both stop two voxels short of the cell. Solid = a voxel
-  holding an observed surface (depth is observed, so the grid knows where surfaces
-  are), dilated by one voxel to close the gaps between surface samples at range. The
+  below stays clear. Both stop two voxels short of the cell. What hides a cell
+  (``occluders``) is the voxels holding an observed surface (depth is observed, so the
+  grid knows where surfaces are), closed by one voxel (``closed``, default: grown by
+  one, then shrunk by one) to fill the gaps between surface samples at range without
+  moving any surface outwards; ``dilated`` (the rule before) grows them by one voxel,
+  which widens every wall and the ground by a 4 m voxel: it hid most of a street from
+  a view along it, and a cell beyond ~8 x the camera's height above the targets (the
+  segment's last 8 m must clear a ground 1 voxel thick); on philly_cc's final grid of a
+  nerf-mi run it saw 46 % of the cells the true map sees within 250 m and 18 % at
+  500-750 m, the closed surface 78 % and 56 %, with 0.9 % of cells seen that the true
+  map hides (docs/results.md, "The NeRF's visibility against the truth"). The
   field's own density estimate is *not* used here: an online NeRF grows floaters in
   free space that its depth loss does not see (after 300 steps on the test scene, a
   tenth of the seen free voxels were above 5 /m), and they would hide most cells;
   with surfaces only, visibility agrees with the ground truth on nearly every cell in
   front of the cameras (tests/test_nerf_scout.py). Space no camera has seen is not solid.
-- Free space for planning is the complement of the same solid grid, below the altitude
-  cap and above ground; the simulator still stops the scout at real walls.
+- Free space for planning is the complement of the surface grown by one voxel (a
+  margin to fly by), below the altitude cap and above ground; the simulator still
+  stops the scout at real walls.
 """
 
 from __future__ import annotations
@@ -38,7 +47,7 @@ from activescout.errors import UserError
 from activescout.maps.grid import FilterGrid
 from activescout.maps.scene import SceneParams
 from activescout.nerf import NerfEnsemble, NonFiniteLossError
-from activescout.sensing import DEFAULT_VISIBILITY, VISIBILITY_METHODS
+from activescout.sensing import DEFAULT_VISIBILITY, NERF_OCCLUDERS, VISIBILITY_METHODS
 from activescout.sim.heightfield import ColumnTops, HeightFieldVisibility
 from activescout.sim.visibility import in_view, within_range
 
@@ -75,7 +84,12 @@ class NerfBelief(SceneBelief):
         visibility: str = DEFAULT_VISIBILITY,
         psnr_pixels: int = PSNR_PIXELS,
         cell_altitude_m: float = 0.0,
+        occluders: str = "closed",
     ) -> None:
+        if occluders not in NERF_OCCLUDERS:
+            raise ValueError(f"unknown occluders {occluders!r}; choose one of "
+                             f"{', '.join(NERF_OCCLUDERS)}")
+        self.occluders = occluders
         if visibility not in VISIBILITY_METHODS:
             raise ValueError(f"unknown visibility {visibility!r}; choose one of "
                              f"{', '.join(VISIBILITY_METHODS)}")
@@ -117,8 +131,8 @@ class NerfBelief(SceneBelief):
         }
 
     def snapshot(self, pose: np.ndarray) -> dict[str, np.ndarray]:
-        """The ensemble-mean render at ``pose`` and (a sample of) the voxels the visibility
-        and free-space tests treat as solid."""
+        """The ensemble-mean render at ``pose`` and (a sample of) the voxels the
+        free-space test treats as solid."""
         view = self.nerf.render(pose, self.snapshot_intrinsics)
         rgb = (np.clip(view["rgb_mean"], 0, 1) * 255).astype(np.uint8)
         grid = self.nerf.occupancy
@@ -168,7 +182,7 @@ class NerfBelief(SceneBelief):
     def _column_visibility(self) -> HeightFieldVisibility:
         """The kernel over the column tops of the solid grid, rebuilt when the grid is
         (after new images)."""
-        solid = self._solid_grid()
+        solid = self._occluding_grid()
         if self._columns is None or self._columns[0] is not solid:
             grid = self.nerf.occupancy
             lo, cell = grid.lo.cpu().numpy(), grid.cell.cpu().numpy()
@@ -189,12 +203,14 @@ class NerfBelief(SceneBelief):
     @torch.no_grad()
     def clear_lines(self, origins_m: np.ndarray, targets_m: np.ndarray,
                     wanted: np.ndarray | None = None) -> np.ndarray:
-        """(O, T) bool: no solid voxel on the segment from each origin to each target,
-        sampled every voxel length and stopping two voxels short of the target (the
-        solid grid is at least three voxels thick, so no step skips it). Only the pairs
-        ``wanted`` (O, T) are marched; the others come back False."""
+        """(O, T) bool: no occluding voxel (``occluders``) on the segment from each
+        origin to each target, sampled every half voxel and stopping two voxels short of
+        the target (a surface one voxel thick is then crossed by a sample but where the
+        segment clips its corner). Only the pairs ``wanted`` (O, T) are marched; the
+        others come back False."""
         grid = self.nerf.occupancy
-        step_m = float(grid.cell.min())
+        stop_m = 2.0 * float(grid.cell.min())
+        step_m = 0.5 * float(grid.cell.min())
         if wanted is None:
             wanted = np.ones((len(origins_m), len(targets_m)), dtype=bool)
         pair_o, pair_t = np.nonzero(wanted)
@@ -211,7 +227,7 @@ class NerfBelief(SceneBelief):
         length_m = (delta * grid.cell).norm(dim=-1)
         strides = torch.tensor([1, grid.dims[0], grid.dims[0] * grid.dims[1]],
                                dtype=torch.float32, device=grid.device)
-        solid = self._solid_grid()
+        solid = self._occluding_grid()
         clear = torch.ones(len(pair_o), dtype=torch.bool, device=grid.device)
         if len(pair_o):
             n = int(torch.ceil(length_m.max() / step_m)) + 1
@@ -219,7 +235,7 @@ class NerfBelief(SceneBelief):
             chunk = max(1, SEGMENT_CHUNK // n)
             for lo in range(0, len(pair_o), chunk):  # memory bound, not a loop over lines
                 sl = slice(lo, lo + chunk)
-                keep = t[None, :] < (length_m[sl, None] - 2 * step_m)
+                keep = t[None, :] < (length_m[sl, None] - stop_m)
                 frac = (t[None, :] / length_m[sl, None].clamp(min=1e-6)).clamp_(max=1.0)
                 voxel = (origins[pair_o[sl], None] + frac[..., None] * delta[sl, None, :]).floor_()
                 flat = (voxel @ strides).long()
@@ -231,6 +247,11 @@ class NerfBelief(SceneBelief):
     def _solid_grid(self) -> torch.Tensor:
         # observed surfaces grown by one cell, cached by the grid until new images
         return self.nerf.occupancy.near_surface()
+
+    def _occluding_grid(self) -> torch.Tensor:
+        # what hides a cell (``occluders``), cached by the grid until new images
+        grid = self.nerf.occupancy
+        return grid.closed_surface() if self.occluders == "closed" else grid.near_surface()
 
     def _solid_at(self, points_m: torch.Tensor) -> torch.Tensor:
         flat, inside = self.nerf.occupancy.cell_index(points_m)

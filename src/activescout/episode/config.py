@@ -19,7 +19,13 @@ from activescout.errors import UserError
 from activescout.planning.choose import CHOICE_RULES
 from activescout.planning.objectives import OBJECTIVES
 from activescout.planning.trajectory import CAMERA_SWEEPS
-from activescout.sensing import DEFAULT_DETECT_RULE, DETECT_RULES, FILTER_SEES, VISIBILITY_METHODS
+from activescout.sensing import (
+    DEFAULT_DETECT_RULE,
+    DETECT_RULES,
+    FILTER_SEES,
+    NERF_OCCLUDERS,
+    VISIBILITY_METHODS,
+)
 from activescout.targets import TARGET_POLICIES
 from activescout.tracking import (
     DEFAULT_ESTIMATOR,
@@ -169,6 +175,9 @@ class EpisodeConfig:
     visibility_px: int = 0
     # line of sight to the cells: heightfield, or render (the references; sensing.py)
     visibility: str = "heightfield"
+    # what hides a cell from the NeRF scout (sensing.NERF_OCCLUDERS): its observed
+    # surfaces closed by one voxel, or grown by one (belief/nerf.py)
+    nerf_occluders: str = "closed"
     n_yaws: int = 4
     # NeRF scout (nerf-mi / nerf-map)
     nerf_profile: str = "cpu-fast"
@@ -214,6 +223,7 @@ class EpisodeConfig:
             ("filter_cells", FILTER_CELLS),
             ("filter_sees", FILTER_SEES),
             ("planner_sees", FILTER_SEES),
+            ("nerf_occluders", NERF_OCCLUDERS),
         ):
             _require(
                 getattr(self, name) in valid,

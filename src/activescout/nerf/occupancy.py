@@ -46,6 +46,7 @@ class OccupancyGrid:
         """Drop what is derived from seen / surface (after new marks or a load)."""
         self._stale = True
         self._near_surface: torch.Tensor | None = None  # surface grown by one cell
+        self._closed_surface: torch.Tensor | None = None  # surface closed by one cell
         self._free_seen: torch.Tensor | None = None  # flat indices; None: to recompute
         self._clear: torch.Tensor | None = None  # seen cells not next to a surface
         self._floaters: torch.Tensor | None = None  # those the field calls dense
@@ -56,6 +57,14 @@ class OccupancyGrid:
         if self._near_surface is None:
             self._near_surface = self.dilated(self.surface)
         return self._near_surface
+
+    def closed_surface(self) -> torch.Tensor:
+        """The surface cells closed by one cell (grown by one, then shrunk by one): the
+        gaps of up to two cells between surface samples at range are filled, and no
+        surface moves outwards, so a street beside a wall stays open."""
+        if self._closed_surface is None:
+            self._closed_surface = ~self.dilated(~self.near_surface())
+        return self._closed_surface
 
     # the occupied bits are derived from seen / surface / ema; many images are marked
     # between two queries (one per control step), so they are recomputed only when read
