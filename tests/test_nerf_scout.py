@@ -279,7 +279,7 @@ def test_nan_in_training_stops_the_run_with_its_recording_intact(tmp_path, small
 
 
 @pytest.mark.slow
-def test_recorded_occupancy_is_what_visibility_treats_as_solid(trained_belief):
+def test_recorded_occupancy_is_what_free_space_treats_as_solid(trained_belief):
     _, _, belief = trained_belief
     occupied = belief.snapshot(np.array([-75.0, 0.0, 60.0, 0.0, -35.0]))["occupied_m"]
     assert len(occupied) > 0

@@ -19,9 +19,10 @@
   which widens every wall and the ground by a 4 m voxel: it hid most of a street from
   a view along it, and a cell beyond ~8 x the camera's height above the targets (the
   segment's last 8 m must clear a ground 1 voxel thick); on philly_cc's final grid of a
-  nerf-mi run it saw 46 % of the cells the true map sees within 250 m and 18 % at
-  500-750 m, the closed surface 78 % and 56 %, with 0.9 % of cells seen that the true
-  map hides (docs/results.md, "The NeRF's visibility against the truth"). The
+  nerf-mi run it saw 51 % of what the true map sees within 250 m and 23 % at 500-750 m,
+  the closed surface 83 % and 63 %, seeing through something real on 1 % of the pairs
+  within 250 m (docs/nerf_visibility.py; docs/results.md, "The NeRF's visibility
+  against the truth"). The
   field's own density estimate is *not* used here: an online NeRF grows floaters in
   free space that its depth loss does not see (after 300 steps on the test scene, a
   tenth of the seen free voxels were above 5 /m), and they would hide most cells;
