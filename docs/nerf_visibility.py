@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from activescout.belief.factory import make_belief
+from activescout.belief.factory import ground_truth_belief
 from activescout.belief.nerf import NerfBelief
 from activescout.episode.config import EpisodeConfig
 from activescout.episode.loop import world_for
@@ -42,7 +42,7 @@ def main() -> None:
     config = EpisodeConfig(**recorded)
     city = load_city(config.map)
     world = world_for(config.override(policy="gt-mi"), city)
-    truth = make_belief(config.override(policy="gt-mi"), world)
+    truth = ground_truth_belief(config, world)
     nerf = NerfEnsemble.load(args.run_dir / "nerf.pt", map_name=city.name)
     scene = city.scene
     poses = sample_candidates(np.random.default_rng(args.seed), truth,

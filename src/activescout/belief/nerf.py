@@ -9,13 +9,13 @@
   the segment (``visibility``): ``heightfield`` (default) collapses the solid voxels into
   a height field, the top of each (x, y) column's highest solid voxel, and walks it
   with the simulator's kernel (:mod:`activescout.sim.heightfield`): exact per column and
-  tens of times cheaper; ``render`` (the reference) samples each segment every voxel
-  length through the 3-D grid, where space under a solid voxel that no camera saw
+  tens of times cheaper; ``render`` (the reference) samples each segment every half
+  voxel through the 3-D grid, where space under a solid voxel that no camera saw
   below stays clear. Both stop two voxels short of the cell. What hides a cell
   (``occluders``) is the voxels holding an observed surface (depth is observed, so the
   grid knows where surfaces are), closed by one voxel (``closed``, default: grown by
   one, then shrunk by one) to fill the gaps between surface samples at range without
-  moving any surface outwards; ``dilated`` (the rule before) grows them by one voxel,
+  moving any surface outwards; ``dilated`` grows them by one voxel,
   which widens every wall and the ground by a 4 m voxel: it hid most of a street from
   a view along it, and a cell beyond ~8 x the camera's height above the targets (the
   segment's last 8 m must clear a ground 1 voxel thick); on philly_cc's final grid of a
@@ -181,8 +181,8 @@ class NerfBelief(SceneBelief):
             max_range_m=self.detection_range_m, tolerance_m=2.0 * step_m)
 
     def _column_visibility(self) -> HeightFieldVisibility:
-        """The kernel over the column tops of the solid grid, rebuilt when the grid is
-        (after new images)."""
+        """The kernel over the column tops of the occluding grid, rebuilt when the grid
+        is (after new images)."""
         solid = self._occluding_grid()
         if self._columns is None or self._columns[0] is not solid:
             grid = self.nerf.occupancy

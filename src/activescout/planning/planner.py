@@ -175,9 +175,8 @@ class ScoutPlanner:
                 chosen_views.append(own_visibility[plan.chosen].mean(axis=0))
         out = [plans[k] for k in range(n_scouts)]
         if audit is not None:
-            for plan, start in zip(out, starts if starts is not None else [None] * n_scouts,
-                                   strict=True):
-                self._audit(plan, audit, weights, start)
+            for k, plan in enumerate(out):
+                self._audit(plan, audit, weights, None if starts is None else starts[k])
         out[0].seconds = seconds  # the planning step's timings, once
         return out
 
