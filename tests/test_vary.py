@@ -133,6 +133,23 @@ def test_the_varied_plot_has_one_panel_per_map(varied_report):
     assert np.asarray(Image.open(png).convert("L")).std() > 10  # not a blank canvas
 
 
+def test_the_varied_plot_has_one_legend_below_the_panels_naming_every_line():
+    from activescout.report.plots import varied_figure
+
+    table = pd.DataFrame(
+        [dict(map=m, method="gt-mi", target_policy=t, joint="greedy", scouts=k,
+              te_mean_m=100.0 / k, te_mean_std_m=5.0)
+         for m in ("n", "p") for t in ("active", "random-walk") for k in (1, 2)])
+    fig = varied_figure(table, "scouts", ["joint"])
+    assert [ax.get_legend() for ax in fig.axes] == [None, None]  # none hides a point
+    (legend,) = fig.legends
+    assert [t.get_text() for t in legend.get_texts()] == [
+        "gt-mi, joint=greedy", "gt-mi, random-walk targets, joint=greedy"]
+    fig.canvas.draw()
+    legend_top = legend.get_window_extent().y1
+    assert all(legend_top <= ax.get_tightbbox().y0 for ax in fig.axes)
+
+
 def test_scouts_alone_varied_still_names_the_joint_mode(tmp_path):
     for scouts, error_m in ((1, 90.0), (2, 60.0)):
         _write_run(tmp_path / "sweep", "p", "greedy", scouts, 1, error_m)

@@ -215,10 +215,14 @@ def varied_figure(table: pd.DataFrame, x: str, others: list[str]):
     ``joint``); points at the mean over seeds, error bars one std (report.table's
     ``varied_table``)."""
     maps = sorted(table["map"].unique())
-    fig, axes = plt.subplots(1, len(maps), figsize=(4.8 * len(maps), 3.6), squeeze=False)
     lines = ["method", "target_policy", *others]
     cmap = plt.get_cmap("tab10")
     labels = sorted({_line_label(r, lines) for _, r in table.iterrows()})
+    # one legend for all panels, below them: inside a panel it hides the points
+    legend_rows = -(-len(labels) // 2)
+    legend_in = 0.2 * legend_rows + 0.1
+    fig, axes = plt.subplots(1, len(maps), figsize=(4.8 * len(maps), 3.6 + legend_in),
+                             squeeze=False)
     for ax, map_name in zip(axes[0], maps, strict=True):
         for key, rows in table[table["map"] == map_name].groupby(lines, sort=True):
             rows = rows.sort_values(x)
@@ -232,8 +236,10 @@ def varied_figure(table: pd.DataFrame, x: str, others: list[str]):
         ax.set_ylabel("TE mean (m)")
         ax.set_ylim(bottom=0)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.tight_layout()
+    handles = {h.get_label(): h for ax in axes[0] for h in ax.get_legend_handles_labels()[0]}
+    fig.legend([handles[label] for label in labels], labels, loc="lower center", ncol=2,
+               fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, legend_in / (3.6 + legend_in), 1, 1))
     return fig
 
 
