@@ -9,7 +9,8 @@ def test_defaults_follow_the_paper():
     c = EpisodeConfig()
     assert (c.survey_images, c.planning_steps, c.control_steps) == (30, 40, 30)
     assert c.total_steps == 1230
-    assert (c.candidates, c.particles, c.lambda_, c.detect_prob) == (10, 10, 10.0, 0.95)
+    assert (c.candidates, c.particles, c.detect_prob) == (10, 10, 0.95)
+    assert c.lambda_ == 1000.0  # the paper's is 10 (docs/results.md, the scene term)
     assert (c.width_px, c.height_px, c.hfov_deg) == (320, 320, 90.0)
     assert c.policy == "nerf-mi"  # the paper's headline policy
 

@@ -205,3 +205,17 @@ def test_the_true_map_audit_records_the_scores_gt_would_give_and_changes_nothing
 def test_the_audit_is_refused_for_a_scout_that_scores_nothing(tiny_config):
     with pytest.raises(UserError, match="audit_true_map needs a scout that scores views"):
         tiny_config.override(policy="gt-random", audit_true_map=True)
+
+
+def test_a_known_map_scout_does_not_depend_on_the_scene_weight(tmp_path, small_city,
+                                                                tiny_config):
+    # a known map has no scene terms: lambda scales every score alike and argmax keeps
+    # the choice, so the runs of the default and of the paper's lambda are the same
+    tables = []
+    for name, lambda_ in (("default", tiny_config.lambda_), ("paper", 10.0), ("low", 0.01)):
+        run_episode(tiny_config.override(lambda_=lambda_), tmp_path / name, city=small_city)
+        table = pd.read_csv(tmp_path / name / "planning.csv")
+        tables.append(table[["planning_step", "candidate", "chosen", "detection_sum"]])
+    assert tiny_config.lambda_ != 10.0
+    pd.testing.assert_frame_equal(tables[0], tables[1])
+    pd.testing.assert_frame_equal(tables[0], tables[2])

@@ -599,3 +599,18 @@ def test_a_candidate_inside_a_true_building_sees_nothing_and_is_not_rendered(wal
                       [-150.0, 0.0, 100.0, 0.0, -30.0]])
     seen = seen_from(_StrictTruth(wall_city), poses, wall_city.grid.n_cells)
     assert np.all(seen[0] == 0) and np.all(seen[1] == 1)
+
+
+def test_at_the_default_weight_the_scene_terms_only_break_near_ties():
+    from activescout.episode.config import EpisodeConfig
+
+    # two candidates: the first sees more of the targets (0.30 against 0.25 nats), the
+    # second more of the unknown scene (1.2 against 0.2 nats summed over its three terms)
+    detection = np.array([[0.30], [0.25]])
+    scene = {"rgb": np.array([0.1, 0.5]), "depth": np.array([0.1, 0.5]),
+             "occ": np.array([0.0, 0.2])}
+    default = _planner("mi", lambda_=EpisodeConfig().lambda_)
+    assert default._scores(detection, scene).argmax() == 0
+    assert _planner("mi", lambda_=10.0)._scores(detection, scene).argmax() == 1  # the paper's
+    tie = np.array([[0.30], [0.30]])
+    assert default._scores(tie, scene).argmax() == 1  # equal targets: the scene decides

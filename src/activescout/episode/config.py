@@ -145,7 +145,11 @@ class EpisodeConfig:
     aimed_candidates: int = 0
     aim_radius_m: float = 50.0
     particles: int = 10
-    lambda_: float = 10.0
+    # weight of the detection term against the scene terms; the paper's is 10, at which
+    # the scene terms moved nerf-mi's choice off the best detection early in the episode
+    # and cost more error than they bought back (docs/results.md, the scene term); at
+    # 1000 they break near-ties. Known-map policies have no scene term: no change there.
+    lambda_: float = 1000.0
     # the spare filter row in the scores: "one" (it counts once), or "missing" (the number
     # of targets is known: once per target not found yet, not at all when all are found)
     spare_rows: str = "one"
