@@ -89,7 +89,8 @@ def run(
         None, help=noted("Pose particles per candidate.", "particles")
     ),
     lambda_: float = typer.Option(
-        None, "--lambda", help=noted("Weight of the detection term.", "lambda_")
+        None, "--lambda", help=noted("Weight of the detection term against the scene "
+                                     "terms (the paper's: 10).", "lambda_")
     ),
     detect_prob: float = typer.Option(
         None, help=noted("Detection probability of a visible target.", "detect_prob")
