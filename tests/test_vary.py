@@ -134,6 +134,8 @@ def test_the_varied_plot_has_one_panel_per_map(varied_report):
 
 
 def test_the_varied_plot_has_one_legend_below_the_panels_naming_every_line():
+    import matplotlib.pyplot as plt
+
     from activescout.report.plots import varied_figure
 
     table = pd.DataFrame(
@@ -148,6 +150,7 @@ def test_the_varied_plot_has_one_legend_below_the_panels_naming_every_line():
     fig.canvas.draw()
     legend_top = legend.get_window_extent().y1
     assert all(legend_top <= ax.get_tightbbox().y0 for ax in fig.axes)
+    plt.close(fig)
 
 
 def test_scouts_alone_varied_still_names_the_joint_mode(tmp_path):

@@ -219,9 +219,8 @@ def varied_figure(table: pd.DataFrame, x: str, others: list[str]):
     cmap = plt.get_cmap("tab10")
     labels = sorted({_line_label(r, lines) for _, r in table.iterrows()})
     # one legend for all panels, below them: inside a panel it hides the points
-    legend_rows = -(-len(labels) // 2)
-    legend_in = 0.2 * legend_rows + 0.1
-    fig, axes = plt.subplots(1, len(maps), figsize=(4.8 * len(maps), 3.6 + legend_in),
+    panel_in, legend_in = 3.6, 0.2 * -(-len(labels) // 2) + 0.1  # two labels a row
+    fig, axes = plt.subplots(1, len(maps), figsize=(4.8 * len(maps), panel_in + legend_in),
                              squeeze=False)
     for ax, map_name in zip(axes[0], maps, strict=True):
         for key, rows in table[table["map"] == map_name].groupby(lines, sort=True):
@@ -239,7 +238,7 @@ def varied_figure(table: pd.DataFrame, x: str, others: list[str]):
     handles = {h.get_label(): h for ax in axes[0] for h in ax.get_legend_handles_labels()[0]}
     fig.legend([handles[label] for label in labels], labels, loc="lower center", ncol=2,
                fontsize=8, frameon=False)
-    fig.tight_layout(rect=(0, legend_in / (3.6 + legend_in), 1, 1))
+    fig.tight_layout(rect=(0, legend_in / (panel_in + legend_in), 1, 1))
     return fig
 
 
