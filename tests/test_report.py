@@ -146,6 +146,25 @@ def test_cut_off_run_is_reported_up_to_its_last_complete_step(sweep, tmp_path):
     assert (tmp_path / "out" / "runs" / "crashed" / "tracking_error.png").exists()
 
 
+def test_a_run_in_progress_reads_running_and_a_dead_one_crashed(tmp_path):
+    """No summary.json either way: a live writer's lock on the log tells them apart."""
+    from activescout.camera import Intrinsics
+    from activescout.recording.mcap_log import EpisodeLog
+
+    folder = tmp_path / "run"
+    folder.mkdir()
+    (folder / "metrics.csv").write_text("step,error_m_0\n0,12.5\n1,10.0\n2,7")  # mid-row
+    log = EpisodeLog(folder / "episode.mcap", Intrinsics(16, 12, 90.0))  # takes the lock
+    run = load_run(folder)
+    assert run.status == "running" and run.steps == 2
+    assert [w for w in run.warnings if "still running" in w and "(2 steps)" in w]
+    assert not [w for w in run.warnings if "partial line" in w or "killed" in w]
+    log.close()  # the process that held the lock is gone: the same folder is a crash
+    run = load_run(folder)
+    assert run.status == "crashed"
+    assert [w for w in run.warnings if "killed" in w]
+
+
 @pytest.mark.parametrize("written", ["nothing", "header"])
 @pytest.mark.slow
 def test_a_run_with_no_complete_step_counts_as_no_seed(sweep, tmp_path, small_city, written):

@@ -4,7 +4,9 @@ A run folder is any folder with a ``metrics.csv`` (recording/README.md). Runs ar
 recursively under each path given. A run killed hard has no ``summary.json`` and may end
 in a partial CSV line: it is read up to its last complete step, with a warning, and its
 tracking error is recomputed from the metrics table (never taken from the summary, so
-that complete and partial runs are measured the same way).
+that complete and partial runs are measured the same way). A run still in progress has
+no summary either; it is told from a dead one by its log's write lock
+(``mcap_log.is_being_written``), which the kernel drops however its process ends.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import pandas as pd
 from activescout.episode.config import EpisodeConfig
 from activescout.errors import UserError
 from activescout.recording import run_folder as rf
+from activescout.recording.mcap_log import is_being_written
 from activescout.recording.metrics import tracking_error_summary
 
 ERROR_COLUMN = re.compile(r"^error_m_(\d+)$")
@@ -32,10 +35,11 @@ class Run:
 
     path: Path
     config: dict  # EpisodeConfig fields
-    summary: dict | None  # None: the run never wrote one (killed hard)
+    summary: dict | None  # None: the run never wrote one (killed hard, or still running)
     metrics: pd.DataFrame  # one row per complete control step
     planning: pd.DataFrame  # one row per candidate per planning step (may be empty)
     warnings: list[str] = field(default_factory=list)
+    running: bool = False  # no summary yet and a live process writes its log
 
     @property
     def name(self) -> str:
@@ -63,7 +67,9 @@ class Run:
 
     @property
     def status(self) -> str:
-        return self.summary.get("status", "unknown") if self.summary else "crashed"
+        if self.summary:
+            return self.summary.get("status", "unknown")
+        return "running" if self.running else "crashed"
 
     @property
     def steps(self) -> int:
@@ -179,13 +185,18 @@ def load_run(path: Path) -> Run:
     warnings: list[str] = []
     config = _read_json(path / rf.CONFIG, warnings).get("config", {})
     summary = _read_json(path / rf.SUMMARY, warnings) or None
+    running = summary is None and (path / rf.LOG).is_file() and is_being_written(path / rf.LOG)
     metrics, cut = read_table(path / rf.METRICS)
     planning = read_table(path / rf.PLANNING)[0] if (path / rf.PLANNING).exists() else None
-    if cut:
+    if cut and not running:  # a live writer may be mid-row
         warnings.append(f"{path.name}: metrics.csv ends in a partial line (dropped)")
     if metrics.empty:
-        warnings.append(f"{path.name}: no complete step yet (a run in progress or killed "
-                        f"before its first step); left out of the table")
+        why = ("still running (an offline run flies its pretraining first)" if running
+               else "killed before its first step")
+        warnings.append(f"{path.name}: no complete step yet ({why}); left out of the table")
+    elif running:
+        warnings.append(f"{path.name}: still running; reported up to its last complete "
+                        f"step ({len(metrics)} steps)")
     elif summary is None:
         warnings.append(
             f"{path.name}: no summary.json (the run was killed?); "
@@ -205,6 +216,7 @@ def load_run(path: Path) -> Run:
         metrics=metrics,
         planning=planning if planning is not None else pd.DataFrame(),
         warnings=warnings,
+        running=running,
     )
 
 
