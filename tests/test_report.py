@@ -26,8 +26,8 @@ from activescout.recording.topics import (
     TF,
 )
 from activescout.report.build import write_report
-from activescout.report.runs import load_run, load_runs, method_label
-from activescout.report.table import paper_table, to_latex, with_paper
+from activescout.report.runs import load_run, load_runs, method_label, paper_method
+from activescout.report.table import paper_table, to_latex, to_markdown, with_paper
 
 POLICIES, SEEDS = ("gt-mi", "gt-map"), (1, 2)
 
@@ -242,6 +242,36 @@ def test_paper_table_and_comparison():
     assert row["paper_te_mean_m"] == 124.671 and row["te_mean_m"] == 100.0
     latex = to_latex(both)
     assert r"124.671 $\pm$ 20.088" in latex and r"100.000 $\pm$ 1.000" in latex
+
+
+def test_the_paper_pairs_our_nerf_variants_by_role_whatever_the_profile():
+    def config(**fields):
+        return {"policy": "nerf-mi", "nerf_profile": "cpu-fast", **fields}
+
+    assert paper_method({"policy": "gt-mi"}) == "GTmap+MI"
+    assert paper_method({"policy": "gt-random"}) is None  # not in the paper's table
+    assert paper_method(config(nerf_steps=100)) == "NeRF:4k+MI"  # cpu-fast's full training
+    assert paper_method(config(nerf_steps=50)) == "NeRF:2k+MI"
+    assert paper_method(config(nerf_steps=30)) is None
+    assert paper_method(config(nerf_steps=50, pretrain_steps=40)) == "offlineNeRF+MI"
+    assert paper_method(config(nerf_steps=4000, nerf_profile="paper")) == "NeRF:4k+MI"
+    assert paper_method({"policy": "nerf-var", "nerf_steps": 100}) is None
+    ours = pd.DataFrame([
+        {"map": "nyc_stuy", "method": m, "target_policy": "active", "seeds": 3,
+         "te_mean_m": te, "te_mean_std_m": 1.0, "te_min_m": 1.0, "te_min_std_m": 0.1,
+         "te_max_m": 500.0, "te_max_std_m": 9.0, "paper_method": pm}
+        for m, te, pm in [("nerf-mi:0.1k", 74.2, "NeRF:4k+MI"), ("nerf-mi:0.05k", 74.2,
+                          "NeRF:2k+MI"), ("gt-random", 90.0, None)]
+    ])
+    both = with_paper(ours).set_index("method")
+    assert both.loc["nerf-mi:0.1k", "paper_te_mean_m"] == 145.057
+    assert both.loc["nerf-mi:0.05k", "paper_te_mean_m"] == 144.363
+    assert pd.isna(both.loc["gt-random", "paper_te_mean_m"])
+    # the paper's rows nobody stands for are kept under the paper's labels, ours empty
+    assert {"gt-mi", "gt-map", "nerf-mi:offline (paper)"} <= set(both.index)
+    assert "nerf-mi:4k (paper)" not in both.index and len(both) == 6
+    assert ("| nyc_stuy | nerf-mi:0.1k | active | - | 3 | 74.200 ± 1.000 | 1.000 ± 0.100 | "
+            "500.000 ± 9.000 | NeRF:4k+MI | 145.057 ± 34.356 |") in to_markdown(with_paper(ours))
 
 
 def test_method_labels():

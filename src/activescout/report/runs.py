@@ -154,6 +154,33 @@ def method_label(config: dict) -> str:
     return label if profile == DEFAULT_NERF_PROFILE else f"{label} ({profile})"
 
 
+#: The paper's Table II methods (``paper_method`` in data/paper_table2.csv) by policy.
+PAPER_KNOWN_MAP = {"gt-mi": "GTmap+MI", "gt-map": "GTmap+MAP"}
+PAPER_NERF = {"full": "NeRF:4k+MI", "half": "NeRF:2k+MI", "offline": "offlineNeRF+MI"}
+
+
+def paper_method(config: dict) -> str | None:
+    """The paper's Table II method a run stands for, or None: the known-map MI and MAP
+    scouts, and for nerf-mi the paper's three NeRF variants by their role, whatever the
+    profile: full training (the profile's steps per phase; the paper's 4k), half of it
+    (2k) and the offline-pretrained NeRF. So a ``cpu-fast`` nerf-mi at its 100 steps a
+    phase sits beside the paper's NeRF:4k+MI, as ``paper`` at 4000 does."""
+    policy = str(config.get("policy", "?"))
+    if policy != "nerf-mi":
+        return PAPER_KNOWN_MAP.get(policy)
+    if config.get("pretrain_steps"):
+        return PAPER_NERF["offline"]
+    from activescout.nerf.config import get_profile  # no torch: a table of dataclasses
+
+    try:
+        full = get_profile(str(config.get("nerf_profile", DEFAULT_NERF_PROFILE))).steps_per_phase
+    except UserError:  # a profile this version does not ship: no role to pair
+        return None
+    steps = config.get("nerf_steps") or full
+    roles = {full: "full", full / 2: "half"}
+    return PAPER_NERF.get(roles.get(steps, ""))
+
+
 def find_runs(paths: list[Path]) -> list[Path]:
     """Run folders at or below each path, sorted, without duplicates."""
     found: dict[Path, None] = {}

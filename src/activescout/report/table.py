@@ -23,7 +23,7 @@ import pandas as pd
 from activescout.episode.config import EpisodeConfig
 from activescout.errors import UserError
 from activescout.recording.metrics import all_found_step
-from activescout.report.runs import Run
+from activescout.report.runs import Run, paper_method
 from activescout.tracking import ESTIMATORS  # runs record error_{name}_m_{i} of each
 
 KEYS = ["map", "method", "target_policy"]
@@ -65,6 +65,7 @@ def runs_table(runs: list[Run], estimator: str = "mean",
                 **{f"{name}_te_mean_m": run.tracking_error(name)["te_mean_m"]
                    for name in ESTIMATORS},
                 "psnr_mean_db": run.psnr_mean_db(),
+                "paper_method": paper_method(run.config),
                 "all_found_step_20m": (
                     all_found_step(run.errors_m(estimator))
                     if run.steps and run.n_targets else None
@@ -82,15 +83,17 @@ def tracking_table(per_run: pd.DataFrame, by: list[str] | None = None) -> pd.Dat
     keys = [*KEYS, *(by or [])]
     per_run = per_run[per_run["te_mean_m"].notna()] if "te_mean_m" in per_run else per_run
     if per_run.empty:
-        return pd.DataFrame(columns=[*keys, "estimator", "seeds"])
+        return pd.DataFrame(columns=[*keys, "estimator", "seeds", "paper_method"])
     grouped = per_run.groupby(keys, sort=True, dropna=False)
     out = grouped[MEASURES].agg(["mean", lambda v: float(np.std(v.to_numpy()))])
     out.columns = [m if stat == "mean" else f"{m[:-2]}_std_m" for m, stat in out.columns]
     out["seeds"] = grouped["seed"].nunique()
     out["seed_list"] = grouped["seed"].agg(lambda s: " ".join(str(v) for v in sorted(set(s))))
     out["estimator"] = grouped["estimator"].first() if "estimator" in per_run else "mean"
+    # one value per row: the method label fixes the policy, the training and the profile
+    out["paper_method"] = grouped["paper_method"].first() if "paper_method" in per_run else None
     out = out.reset_index()
-    return out[[*keys, "estimator", "seeds", *_measure_columns(), "seed_list"]]
+    return out[[*keys, "estimator", "seeds", *_measure_columns(), "seed_list", "paper_method"]]
 
 
 #: Fields that are the sweep's own axes (Table II's keys and the seeds), never "varied".
@@ -167,14 +170,22 @@ def paper_table() -> pd.DataFrame:
 
 
 def with_paper(table: pd.DataFrame, paper: pd.DataFrame | None = None) -> pd.DataFrame:
-    """Our rows next to the paper's (``paper_*`` columns); the paper's rows for the maps
-    we ran that we have no runs of are kept, with our columns empty."""
+    """Our rows next to the paper's (``paper_*`` columns), paired by the paper's method
+    each row stands for (``paper_method``: a cpu-fast nerf-mi beside NeRF:4k+MI; see
+    ``runs.paper_method``); the paper's rows for the maps we ran that no row of ours
+    stands for are kept, under the paper's method label, with our columns empty."""
     paper = paper_table() if paper is None else paper
     paper = paper[paper["map"].isin(table["map"])] if len(table) else paper
-    renamed = paper[[*KEYS, "paper_method", "seeds", *_measure_columns()]].rename(
-        columns={c: f"paper_{c}" for c in ["seeds", *_measure_columns()]}
+    measures = ["seeds", *_measure_columns()]
+    renamed = paper[["map", "target_policy", "paper_method", "method", *measures]].rename(
+        columns={"method": "paper_label", **{c: f"paper_{c}" for c in measures}}
     )
-    return table.merge(renamed, on=KEYS, how="outer").sort_values(KEYS, ignore_index=True)
+    if "paper_method" not in table:  # a table made by hand: pair our labels with the CSV's
+        table = table.assign(paper_method=table["method"].map(
+            dict(zip(paper["method"], paper["paper_method"], strict=True))))
+    merged = table.merge(renamed, on=["map", "target_policy", "paper_method"], how="outer")
+    merged["method"] = merged["method"].fillna(merged["paper_label"])
+    return merged.drop(columns="paper_label").sort_values(KEYS, ignore_index=True)
 
 
 def _measure_columns() -> list[str]:
@@ -192,7 +203,7 @@ def _display_rows(table: pd.DataFrame, sep: str) -> tuple[list[str], list[list[s
     compare = "paper_te_mean_m" in table.columns
     headers = ["Map", "Method", "Targets", "Estimator", "Seeds", *HEADERS.values()]
     if compare:
-        headers += [f"paper {h}" for h in HEADERS.values()]
+        headers += ["Paper method", *(f"paper {h}" for h in HEADERS.values())]
     rows = []
     for _, r in table.iterrows():
         seeds = "-" if pd.isna(r.get("seeds")) else str(int(r["seeds"]))
@@ -200,6 +211,7 @@ def _display_rows(table: pd.DataFrame, sep: str) -> tuple[list[str], list[list[s
         row = [str(r["map"]), str(r["method"]), str(r["target_policy"]), estimator, seeds]
         row += [_cell(r[m], r[f"{m[:-2]}_std_m"], sep) for m in MEASURES]
         if compare:
+            row.append("-" if pd.isna(r.get("paper_method")) else str(r["paper_method"]))
             row += [_cell(r[f"paper_{m}"], r[f"paper_{m[:-2]}_std_m"], sep) for m in MEASURES]
         rows.append(row)
     return headers, rows
