@@ -7,8 +7,9 @@ detection information the choice kept.
     python docs/episode_stats.py FOLDER [FOLDER ...] [--seeds 72,80,88]
 
 A folder is a run folder or holds run folders (a sweep's ``--out``). One line per group
-of runs with the same map, policy, target policy, scouts, joint rule and lambda: means
-over its runs of
+of runs with the same map, policy, target policy, scouts, joint rule, lambda and NeRF
+training (steps a phase, pretraining steps); runs not complete (still running, killed)
+are left out with a line on stderr. Means over its runs of
 
 * the mean tracking error (posterior mean) over control steps 0-300, 300-600, 600-900
   and 900 to the end;
@@ -30,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from collections import defaultdict
 from pathlib import Path
 
@@ -38,7 +40,8 @@ import pandas as pd
 from scipy import stats
 
 STRETCHES = ((0, 300), (300, 600), (600, 900), (900, None))
-GROUP = ("map", "policy", "target_policy", "scouts", "joint", "lambda_")
+GROUP = ("map", "policy", "target_policy", "scouts", "joint", "lambda_", "nerf_steps",
+         "pretrain_steps")
 
 
 def tracking(metrics: pd.DataFrame) -> list[float]:
@@ -86,6 +89,10 @@ def main() -> None:
                                                   *folder.glob("*/metrics.csv")]):
             config = json.loads((run_dir / "config.json").read_text())["config"]
             if args.seeds and config["seed"] not in args.seeds:
+                continue
+            summary = run_dir / "summary.json"
+            if not summary.is_file() or json.loads(summary.read_text())["status"] != "complete":
+                print(f"{run_dir}: not complete, left out", file=sys.stderr)
                 continue
             row = tracking(pd.read_csv(run_dir / "metrics.csv"))
             if config.get("audit_true_map"):

@@ -3,13 +3,15 @@ occupancy grid of a recorded nerf-* run (its ``nerf.pt``) against the simulator'
 sight, for each rule of what hides a cell (``nerf_occluders``), from the same random
 candidate turns (docs/results.md, "The NeRF's visibility against the truth").
 
-    python docs/nerf_visibility.py RUN_DIR [--poses 40] [--seed 0]
+    python docs/nerf_visibility.py RUN_DIR [--poses 40] [--seed 0] [--checkpoint nerf.pt]
 
 For each range band it prints the share of (pose, cell) pairs in view that the truth
 sees, the share the NeRF's rule sees, the pairs where the two agree, and those seen by
 the NeRF's rule alone (it looks through something real) or by the truth alone (it
 hides something visible). The grid is the run's last one: by then the scout has seen
 most of the city, so what is left is the rule, not the unexplored space.
+``--checkpoint pretrain_nerf.pt`` reads an offline run's grid as its episode starts
+(the pretraining flight's).
 """
 
 from __future__ import annotations
@@ -37,19 +39,22 @@ def main() -> None:
     parser.add_argument("run_dir", type=Path)
     parser.add_argument("--poses", type=int, default=40)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--checkpoint", default="nerf.pt",
+                        help="the NeRF file in RUN_DIR (pretrain_nerf.pt: an offline run's start)")
     args = parser.parse_args()
     recorded = json.loads((args.run_dir / "config.json").read_text())["config"]
     config = EpisodeConfig(**recorded)
     city = load_city(config.map)
-    world = world_for(config.override(policy="gt-mi"), city)
+    world = world_for(config.override(policy="gt-mi", pretrain_steps=0), city)
     truth = ground_truth_belief(config, world)
-    nerf = NerfEnsemble.load(args.run_dir / "nerf.pt", map_name=city.name)
+    nerf = NerfEnsemble.load(args.run_dir / args.checkpoint, map_name=city.name)
     scene = city.scene
     poses = sample_candidates(np.random.default_rng(args.seed), truth,
                               (scene.grid_x_m, scene.grid_y_m), scene.waypoint_altitude_m,
                               args.poses, 1)[:, 0]
     seen_true = truth.visible_cells_turn(poses) > 0
-    print(f"{args.run_dir.name}: {len(poses)} candidate turns free in the true map")
+    print(f"{args.run_dir.name}, {args.checkpoint}: {len(poses)} candidate turns free in "
+          f"the true map")
     for occluders in NERF_OCCLUDERS:
         belief = NerfBelief(nerf, scene, city.grid, steps_per_phase=0,
                             scoring_intrinsics=truth.visibility_intrinsics,
