@@ -4,6 +4,7 @@ sight, for each rule of what hides a cell (``nerf_occluders``), from the same ra
 candidate turns (docs/results.md, "The NeRF's visibility against the truth").
 
     python docs/nerf_visibility.py RUN_DIR [--poses 40] [--seed 0] [--checkpoint nerf.pt]
+                                           [--known-ground]
 
 For each range band it prints the share of (pose, cell) pairs in view that the truth
 sees, the share the NeRF's rule sees, the pairs where the two agree, and those seen by
@@ -34,11 +35,19 @@ from activescout.sensing import NERF_OCCLUDERS
 BANDS_M = ((0, 250), (250, 500), (500, 750), (750, 1000))
 
 
+def ground_layer_top_m(grid) -> float:
+    """The top of the voxel layer that holds z = 0: where an observed ground column tops out."""
+    lo_z, cell_z = float(grid.lo[2]), float(grid.cell[2])
+    return lo_z + cell_z * (np.floor(-lo_z / cell_z) + 1)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("run_dir", type=Path)
     parser.add_argument("--poses", type=int, default=40)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--known-ground", action="store_true",
+                        help="also nerf_ground = known: the bare ground hides nothing")
     parser.add_argument("--checkpoint", default="nerf.pt",
                         help="the NeRF file in RUN_DIR (pretrain_nerf.pt: an offline run's start)")
     args = parser.parse_args()
@@ -55,18 +64,26 @@ def main() -> None:
     seen_true = truth.visible_cells_turn(poses) > 0
     print(f"{args.run_dir.name}, {args.checkpoint}: {len(poses)} candidate turns free in "
           f"the true map")
-    for occluders in NERF_OCCLUDERS:
+    print(f"  the grid's ground layer tops out at {ground_layer_top_m(nerf.occupancy):.2f} m; "
+          f"the cells stand at "
+          f"{scene.cell_altitude(config.cell_altitude_m):.2f} m")
+    rules = [(o, "observed") for o in NERF_OCCLUDERS]
+    if args.known_ground:
+        rules.append(("closed", "known"))
+    for occluders, ground in rules:
         belief = NerfBelief(nerf, scene, city.grid, steps_per_phase=0,
                             scoring_intrinsics=truth.visibility_intrinsics,
                             n_yaws=config.n_yaws, detection_range_m=world.seen_range_m,
-                            cell_altitude_m=config.cell_altitude_m, occluders=occluders)
+                            cell_altitude_m=config.cell_altitude_m, occluders=occluders,
+                            ground=ground)
         in_view = belief._in_fov_turn(poses)
         seen = belief.visible_cells_turn(poses) > 0
         range_m = np.linalg.norm(poses[:, None, :3] - belief.cell_points_m[None], axis=-1)
         for lo, hi in BANDS_M:
             band = in_view & (range_m >= lo) & (range_m < hi)
             t, n = seen_true[band], seen[band]
-            print(f"  {occluders:8s} {lo:4d}-{hi:4d} m: truth sees {t.mean():.3f}, the NeRF "
+            label = occluders if ground == "observed" else f"{occluders}, {ground} ground"
+            print(f"  {label:8s} {lo:4d}-{hi:4d} m: truth sees {t.mean():.3f}, the NeRF "
                   f"{n.mean():.3f} ({n.mean() / max(t.mean(), 1e-12):.0%} of it); agree "
                   f"{(t == n).mean():.3f}; NeRF alone {(n & ~t).mean():.3f}, truth alone "
                   f"{(t & ~n).mean():.3f}")

@@ -91,7 +91,7 @@ def test_seen_buffer_reset_timing(rule, resets):
 @pytest.mark.parametrize(
     "field, value", [("motion_rule", "teleport"), ("estimator", "mode"),
                      ("detect_rule", "psychic"), ("seen_reset", "never"),
-                     ("filter_sees", "everything")]
+                     ("filter_sees", "everything"), ("nerf_ground", "flat")]
 )
 def test_unknown_names_list_the_valid_ones(field, value):
     name = RUN_FLAGS.get(field, field)  # a field run has no flag for, by its key

@@ -141,3 +141,40 @@ def test_the_closed_surface_hides_what_the_truth_hides_and_no_street_beside_a_wa
     assert agree_closed > agree_dilated + 0.02
     assert false_closed < 0.02
     assert missed_dilated > 0.05
+
+
+def test_the_known_ground_hides_nothing_and_keeps_every_building_voxel(city, observed):
+    """``ground = "known"``: the ground layer of a column with nothing solid above it
+    hides nothing; every column with more keeps all its voxels, so a cell standing under
+    the ground voxel's top is seen from farther off and nothing standing is seen through."""
+    from activescout.sim import World
+
+    nerf, poses = observed
+    observed_ground = NerfBelief(nerf, city.scene, city.grid, steps_per_phase=0,
+                                 scoring_intrinsics=SCORING, cell_altitude_m=0.5)
+    known = NerfBelief(nerf, city.scene, city.grid, steps_per_phase=0,
+                       scoring_intrinsics=SCORING, cell_altitude_m=0.5, ground="known")
+    grid = nerf.occupancy
+    nx, ny, nz = (int(d) for d in grid.dims)
+    before = observed_ground._occluding_grid().view(nz, ny, nx)
+    after = known._occluding_grid().view(nz, ny, nx)
+    layer = int(np.floor(-float(grid.lo[2]) / float(grid.cell[2])))
+    standing = before[layer + 1:].any(dim=0)  # columns with something above the ground
+    bare = before[: layer + 1].any(dim=0) & ~standing
+    assert bare.sum() > 100 and standing.sum() > 10  # the scene has both
+    assert torch.equal(after[:, standing], before[:, standing])
+    assert not after[:, bare].any() and torch.equal(after[layer + 1:], before[layer + 1:])
+    # cells at 0.5 m stand under the ground voxel's top, at 2 m on this grid
+    assert float(grid.lo[2]) + (layer + 1) * float(grid.cell[2]) > 0.5
+    poses = poses[city.is_free(poses[:, :3], clearance_m=0.0)]
+    truth = World(city, SCORING, cell_altitude_m=0.5).visible_cells_turn(
+        poses, n_yaws=4, intrinsics=SCORING)
+    in_view = known._in_fov_turn(poses)
+    seen_observed = observed_ground.visible_cells_turn(poses) > 0
+    seen_known = known.visible_cells_turn(poses) > 0
+    assert not (seen_observed & ~seen_known).any()  # it only ever sees more
+    assert (seen_known == truth)[in_view].mean() > (seen_observed == truth)[in_view].mean()
+    assert (seen_known & ~truth)[in_view].mean() < 0.02
+    with pytest.raises(ValueError, match="unknown ground 'flat'"):
+        NerfBelief(nerf, city.scene, city.grid, steps_per_phase=0, scoring_intrinsics=SCORING,
+                   ground="flat")

@@ -55,6 +55,11 @@ DEFAULT_VISIBILITY = "heightfield"
 #: What hides a cell from the NeRF scout's line of sight (belief/nerf.py says why closed
 #: is the default): its observed surfaces closed by one voxel, or grown by one
 NERF_OCCLUDERS = ("closed", "dilated")
+#: Whether the NeRF scout's ground hides cells: ``observed``, its voxels hide as any
+#: surface's do (a ground column tops out at its voxel's top, which may stand above the
+#: targets); ``known``, the ground plane z = 0 that the free space assumes is known, so
+#: a column with nothing solid above the ground layer hides nothing
+NERF_GROUNDS = ("observed", "known")
 
 
 def sensing_ranges_m(

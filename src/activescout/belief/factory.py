@@ -73,6 +73,7 @@ def nerf_belief(config: EpisodeConfig, city: CityMap,
         detection_range_m=seen_range_m,
         visibility=config.visibility,
         occluders=config.nerf_occluders,
+        ground=config.nerf_ground,
         psnr_pixels=config.psnr_pixels,
         cell_altitude_m=config.cell_altitude_m,
     )

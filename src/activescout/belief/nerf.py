@@ -48,7 +48,12 @@ from activescout.errors import UserError
 from activescout.maps.grid import FilterGrid
 from activescout.maps.scene import SceneParams
 from activescout.nerf import NerfEnsemble, NonFiniteLossError
-from activescout.sensing import DEFAULT_VISIBILITY, NERF_OCCLUDERS, VISIBILITY_METHODS
+from activescout.sensing import (
+    DEFAULT_VISIBILITY,
+    NERF_GROUNDS,
+    NERF_OCCLUDERS,
+    VISIBILITY_METHODS,
+)
 from activescout.sim.heightfield import ColumnTops, HeightFieldVisibility
 from activescout.sim.visibility import in_view, within_range
 
@@ -86,11 +91,15 @@ class NerfBelief(SceneBelief):
         psnr_pixels: int = PSNR_PIXELS,
         cell_altitude_m: float = 0.0,
         occluders: str = "closed",
+        ground: str = "observed",
     ) -> None:
         if occluders not in NERF_OCCLUDERS:
             raise ValueError(f"unknown occluders {occluders!r}; choose one of "
                              f"{', '.join(NERF_OCCLUDERS)}")
-        self.occluders = occluders
+        if ground not in NERF_GROUNDS:
+            raise ValueError(f"unknown ground {ground!r}; choose one of {', '.join(NERF_GROUNDS)}")
+        self.occluders, self.ground = occluders, ground
+        self._bare_ground: tuple[torch.Tensor, torch.Tensor] | None = None
         if visibility not in VISIBILITY_METHODS:
             raise ValueError(f"unknown visibility {visibility!r}; choose one of "
                              f"{', '.join(VISIBILITY_METHODS)}")
@@ -252,7 +261,21 @@ class NerfBelief(SceneBelief):
     def _occluding_grid(self) -> torch.Tensor:
         # what hides a cell (``occluders``), cached by the grid until new images
         grid = self.nerf.occupancy
-        return grid.closed_surface() if self.occluders == "closed" else grid.near_surface()
+        solid = grid.closed_surface() if self.occluders == "closed" else grid.near_surface()
+        return self._without_bare_ground(solid) if self.ground == "known" else solid
+
+    def _without_bare_ground(self, solid: torch.Tensor) -> torch.Tensor:
+        """``solid`` less the ground layer (the voxels holding z = 0, and any below) of
+        every column with nothing solid above it: the known ground hides nothing, while a
+        building's lowest voxels stay. Cached until ``solid`` is rebuilt."""
+        if self._bare_ground is None or self._bare_ground[0] is not solid:
+            grid = self.nerf.occupancy
+            nx, ny, nz = (int(d) for d in grid.dims)
+            layer = int(np.clip(np.floor(-float(grid.lo[2]) / float(grid.cell[2])), 0, nz - 1))
+            column = solid.view(nz, ny, nx).clone()
+            column[: layer + 1] &= column[layer + 1:].any(dim=0)
+            self._bare_ground = (solid, column.view(-1))
+        return self._bare_ground[1]
 
     def _solid_at(self, points_m: torch.Tensor) -> torch.Tensor:
         flat, inside = self.nerf.occupancy.cell_index(points_m)

@@ -23,6 +23,7 @@ from activescout.sensing import (
     DEFAULT_DETECT_RULE,
     DETECT_RULES,
     FILTER_SEES,
+    NERF_GROUNDS,
     NERF_OCCLUDERS,
     VISIBILITY_METHODS,
 )
@@ -182,6 +183,9 @@ class EpisodeConfig:
     # what hides a cell from the NeRF scout (sensing.NERF_OCCLUDERS): its observed
     # surfaces closed by one voxel, or grown by one (belief/nerf.py)
     nerf_occluders: str = "closed"
+    # whether the NeRF scout's observed ground hides cells like any surface, or the
+    # ground plane is known (sensing.NERF_GROUNDS; docs/results.md says why it matters)
+    nerf_ground: str = "observed"
     n_yaws: int = 4
     # NeRF scout (nerf-mi / nerf-map)
     nerf_profile: str = "cpu-fast"
@@ -228,6 +232,7 @@ class EpisodeConfig:
             ("filter_sees", FILTER_SEES),
             ("planner_sees", FILTER_SEES),
             ("nerf_occluders", NERF_OCCLUDERS),
+            ("nerf_ground", NERF_GROUNDS),
         ):
             _require(
                 getattr(self, name) in valid,
