@@ -7,8 +7,9 @@ detection information the choice kept.
     python docs/episode_stats.py FOLDER [FOLDER ...] [--seeds 72,80,88]
 
 A folder is a run folder or holds run folders (a sweep's ``--out``). One line per group
-of runs with the same map, policy, target policy, scouts, joint rule, lambda and NeRF
-training (steps a phase, pretraining steps); runs not complete (still running, killed)
+of runs with the same map, policy, target policy, scouts, joint rule, lambda, NeRF
+training (steps a phase, pretraining steps) and ``nerf_ground`` (None: recorded before
+the field); runs not complete (still running, killed)
 are left out with a line on stderr. Means over its runs of
 
 * the mean tracking error (posterior mean) over control steps 0-300, 300-600, 600-900
@@ -41,7 +42,7 @@ from scipy import stats
 
 STRETCHES = ((0, 300), (300, 600), (600, 900), (900, None))
 GROUP = ("map", "policy", "target_policy", "scouts", "joint", "lambda_", "nerf_steps",
-         "pretrain_steps")
+         "pretrain_steps", "nerf_ground")
 
 
 def tracking(metrics: pd.DataFrame) -> list[float]:
