@@ -35,12 +35,6 @@ from activescout.sensing import NERF_OCCLUDERS
 BANDS_M = ((0, 250), (250, 500), (500, 750), (750, 1000))
 
 
-def ground_layer_top_m(grid) -> float:
-    """The top of the voxel layer that holds z = 0: where an observed ground column tops out."""
-    lo_z, cell_z = float(grid.lo[2]), float(grid.cell[2])
-    return lo_z + cell_z * (np.floor(-lo_z / cell_z) + 1)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("run_dir", type=Path)
@@ -64,8 +58,9 @@ def main() -> None:
     seen_true = truth.visible_cells_turn(poses) > 0
     print(f"{args.run_dir.name}, {args.checkpoint}: {len(poses)} candidate turns free in "
           f"the true map")
-    print(f"  the grid's ground layer tops out at {ground_layer_top_m(nerf.occupancy):.2f} m; "
-          f"the cells stand at "
+    grid = nerf.occupancy
+    ground_top_m = float(grid.lo[2]) + (grid.ground_layer + 1) * float(grid.cell[2])
+    print(f"  the grid's ground layer tops out at {ground_top_m:.2f} m; the cells stand at "
           f"{scene.cell_altitude(config.cell_altitude_m):.2f} m")
     rules = [(o, "observed") for o in NERF_OCCLUDERS]
     if args.known_ground:

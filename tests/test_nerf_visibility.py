@@ -158,7 +158,7 @@ def test_the_known_ground_hides_nothing_and_keeps_every_building_voxel(city, obs
     nx, ny, nz = (int(d) for d in grid.dims)
     before = observed_ground._occluding_grid().view(nz, ny, nx)
     after = known._occluding_grid().view(nz, ny, nx)
-    layer = int(np.floor(-float(grid.lo[2]) / float(grid.cell[2])))
+    layer = grid.ground_layer
     standing = before[layer + 1:].any(dim=0)  # columns with something above the ground
     bare = before[: layer + 1].any(dim=0) & ~standing
     assert bare.sum() > 100 and standing.sum() > 10  # the scene has both

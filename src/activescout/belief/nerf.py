@@ -271,7 +271,7 @@ class NerfBelief(SceneBelief):
         if self._bare_ground is None or self._bare_ground[0] is not solid:
             grid = self.nerf.occupancy
             nx, ny, nz = (int(d) for d in grid.dims)
-            layer = int(np.clip(np.floor(-float(grid.lo[2]) / float(grid.cell[2])), 0, nz - 1))
+            layer = grid.ground_layer
             column = solid.view(nz, ny, nx).clone()
             column[: layer + 1] &= column[layer + 1:].any(dim=0)
             self._bare_ground = (solid, column.view(-1))

@@ -117,6 +117,13 @@ class OccupancyGrid:
             grown.narrow(axis, 0, n - 1).logical_or_(src.narrow(axis, 1, n - 1))
         return grown.reshape(-1)
 
+    @property
+    def ground_layer(self) -> int:
+        """Index of the layer of cells that holds z = 0, the ground (clipped to the grid):
+        an observed ground column tops out at this layer's top, not at the ground."""
+        nz = int(self.dims[2])
+        return int(np.clip(np.floor(-float(self.lo[2]) / float(self.cell[2])), 0, nz - 1))
+
     def column_tops_m(self, cells: torch.Tensor) -> np.ndarray:
         """(ny, nx) float64: for each (x, y) column of the flat cell mask ``cells``, the
         top of its highest marked cell (m); the bottom of the box where none is marked.
