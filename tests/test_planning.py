@@ -614,3 +614,56 @@ def test_at_the_default_weight_the_scene_terms_only_break_near_ties():
     assert _planner("mi", lambda_=10.0)._scores(detection, scene).argmax() == 1  # the paper's
     tie = np.array([[0.30], [0.30]])
     assert default._scores(tie, scene).argmax() == 1  # equal targets: the scene decides
+
+
+# --- lookahead ---------------------------------------------------------------------------
+
+
+def brute_force_joint_mi(w, views, p_d, p_f):
+    """I(theta; y_1..y_m) of independent binary outcomes by enumerating all of them."""
+    q = p_d * views + p_f * (1 - views)  # (m, N)
+    total = 0.0
+    for ys in itertools.product((0, 1), repeat=len(views)):
+        y = np.array(ys)[:, None]
+        p_y_given = np.prod(np.where(y == 1, q, 1 - q), axis=0)  # (N,)
+        p_y = float(np.sum(w * p_y_given))
+        keep = (w > 0) & (p_y_given > 0)
+        total += np.sum(w[keep] * p_y_given[keep] * np.log(p_y_given[keep] / p_y))
+    return total
+
+
+def test_the_lookahead_prefers_the_view_that_leaves_a_good_next_one():
+    # Six cells, one target uniform over them. On its own, c0 (cell 5) tells more than
+    # c1 (cells 1-5, nearly all the mass: its outcome is nearly sure). The next leg's
+    # only candidate sees cell 5 again: after c0 it repeats the view, after c1 it splits
+    # c1's cells.
+    w = np.full((1, 6), 1 / 6)
+    views = np.array([[0, 0, 0, 0, 0, 1], [0, 1, 1, 1, 1, 1]], dtype=float)
+    follow_up = np.array([0, 0, 0, 0, 0, 1], dtype=float)
+    waypoints = np.zeros((2, 5))
+    pools = (np.zeros((1, 1, 1, 5)), follow_up[None, None, None])
+    planner = _planner("mi", leg_views=0, horizon=2, n_particles=1)
+    ahead = planner._ahead(None, w, np.random.default_rng(0), waypoints, views, [], pools)
+    alone = detection_information(w, views, 0.95, 1e-3)[:, 0]
+    both = [brute_force_joint_mi(w[0], np.stack([v, follow_up]), 0.95, 1e-3) for v in views]
+    np.testing.assert_allclose(ahead, np.array(both) - alone, rtol=1e-9)
+    assert np.argmax(alone) == 0 and np.argmax(alone + ahead) == 1
+
+
+def test_a_longer_horizon_keeps_the_candidates_and_adds_the_rollout(wall_city):
+    belief = _CountingBelief(wall_city)
+    start = np.array([-150.0, 0.0, 100.0, 0.0, -30.0])
+    weights = np.full((2, wall_city.grid.n_cells), 1.0 / wall_city.grid.n_cells)
+    myopic = _planner("mi", leg_views=2).plan(belief, weights, wall_city.scene,
+                                              np.random.default_rng(5), start_pose=start)
+    rendered = belief.rendered
+    ahead = _planner("mi", leg_views=2, horizon=3).plan(
+        belief, weights, wall_city.scene, np.random.default_rng(5), start_pose=start)
+    assert myopic.ahead_terms is None
+    np.testing.assert_array_equal(ahead.waypoints, myopic.waypoints)
+    np.testing.assert_array_equal(ahead.detection_terms, myopic.detection_terms)
+    assert np.all(ahead.ahead_terms > 0)
+    np.testing.assert_allclose(ahead.scores, myopic.scores + 10.0 * ahead.ahead_terms)
+    # two pools of 6 x 2 turns, and each depth's legs from 6 chain ends to 6 waypoints
+    # (points inside the wall are not rendered)
+    assert rendered + 2 * 12 < belief.rendered - rendered <= rendered + 2 * 12 + 2 * 36 * 2

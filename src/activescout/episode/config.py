@@ -58,6 +58,9 @@ SEEN_RESETS = ("before", "reference")
 #: before it chose; ``independent``: each alone against the same filters (the reference
 #: code's ``num_agents`` loop).
 JOINT_RULES = ("greedy", "independent")
+#: The longest lookahead (``horizon``): each planning step of it multiplies the views the
+#: planner scores by about the number of candidates.
+MAX_HORIZON = 4
 #: How the planner counts the spare filter row (``spare_rows``; episode.loop).
 SPARE_ROWS = ("one", "missing")
 
@@ -171,6 +174,10 @@ class EpisodeConfig:
     leg_views: int = 4
     # score against the filters predicted forward to the time of the scored views
     score_predicted: bool = False
+    # planning steps a candidate is scored over: 1 = its own leg (myopic, the paper's);
+    # H > 1 adds what a greedy rollout of H - 1 further legs through fresh candidates
+    # would see (planning.planner.ScoutPlanner._ahead; docs/design.md, "Lookahead")
+    horizon: int = 1
     # also score every candidate's detection term over the true map, as gt-* would
     # (planning.csv ``detection_sum_true``): how far a NeRF scout's visibility is from
     # the truth. Read-only: it consumes no random draw, so the run is otherwise the same
@@ -314,6 +321,8 @@ class EpisodeConfig:
         _require(self.aim_radius_m > 0,
                  f"aim_radius_m must be positive, got {self.aim_radius_m}")
         _require(self.leg_views >= 0, f"leg_views must be >= 0, got {self.leg_views}")
+        _require(1 <= self.horizon <= MAX_HORIZON,
+                 f"horizon must be in [1, {MAX_HORIZON}] planning steps, got {self.horizon}")
         _require(self.visibility_px >= 0, f"visibility_px must be >= 0, got {self.visibility_px}")
         _require(self.nerf_steps >= 0, f"{_flag('nerf_steps')} must be >= 0, got {self.nerf_steps}")
         _require(self.psnr_pixels >= 0, f"psnr_pixels must be >= 0, got {self.psnr_pixels}")

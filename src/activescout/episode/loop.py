@@ -103,6 +103,7 @@ class Episode:
             aim_radius_m=config.aim_radius_m,
             control_steps=config.control_steps,
             turn_steps=config.turn_steps,
+            horizon=config.horizon,
         )
         #: the true map, scoring the same candidates for planning.csv (audit_true_map)
         self.audit = ground_truth_belief(config, world) if config.audit_true_map else None

@@ -50,6 +50,9 @@ class Plan:
     #: (W, F) the detection terms over the true map (``plan_joint``'s ``audit``): each
     #: candidate alone against the filters, as a gt-* scout would score it; None unaudited
     true_detection_terms: np.ndarray | None = None
+    #: (W,) with ``horizon`` > 1: the detection gain, summed over the filters, of the
+    #: greedy rollout of the legs after each candidate (in ``scores`` times lambda)
+    ahead_terms: np.ndarray | None = None
 
     @property
     def goal(self) -> np.ndarray:
@@ -86,6 +89,9 @@ class ScoutPlanner:
     # the legs' timing, for the nominal legs of the separation rule (several scouts)
     control_steps: int = 30
     turn_steps: int = 10
+    # planning steps a candidate is scored over: 1 = its own leg and turn (the paper's,
+    # myopic); H > 1 adds a greedy rollout of H - 1 legs after it (:meth:`_ahead`)
+    horizon: int = 1
 
     def plan(
         self,
@@ -146,6 +152,7 @@ class ScoutPlanner:
                               for _ in range(n_scouts)])
         t0 = time.perf_counter()
         visibility = self._visibility(belief, particles, start_poses, weights.shape[1])
+        pools = self._pools(belief, scene, weights, rng, visibility is not None)
         seconds = {"visibility": time.perf_counter() - t0, "scene_scoring": 0.0,
                    "trajectory": 0.0}
         starts = None if start_poses is None else np.asarray(start_poses, dtype=float)
@@ -161,8 +168,9 @@ class ScoutPlanner:
             own = particles[k][keep]
             own_visibility = None if visibility is None else visibility[k][keep]
             plan = self._score_and_choose(belief, weights, rng, own, own_visibility,
-                                          chosen_views if joint == "greedy" else [])
+                                          chosen_views if joint == "greedy" else [], pools)
             seconds["scene_scoring"] += plan.seconds.pop("scene_scoring")
+            seconds["visibility"] += plan.seconds.pop("ahead")
             if trajectory_for is not None:
                 t1 = time.perf_counter()
                 plan = self._fly(plan, k, starts, trajectory_for, reserved, separation_m, rng)
@@ -301,13 +309,63 @@ class ScoutPlanner:
             visibility = 1.0 - (1.0 - visibility) * (1.0 - on_way[:, :, None, :])
         return visibility
 
+    def _pools(self, belief: SceneBelief, scene, weights: np.ndarray,
+               rng: np.random.Generator, scored: bool) -> tuple[np.ndarray, np.ndarray] | None:
+        """The rollout's candidates, ``horizon - 1`` fresh draws (D, W, P, 5) shared by all
+        scouts and chains, and their own turns' visibility (D, W, P, N); None at horizon 1
+        or for an objective that renders no view (no draw then: the run is as without)."""
+        if self.horizon <= 1 or not scored:
+            return None
+        pools = np.stack([self._sample(belief, scene, weights, rng)
+                          for _ in range(self.horizon - 1)])
+        seen = seen_from(belief, pools.reshape(-1, 5), weights.shape[1])
+        return pools, seen.reshape(*pools.shape[:3], -1)
+
+    def _ahead(self, belief: SceneBelief, weights: np.ndarray, rng: np.random.Generator,
+               waypoints: np.ndarray, views: np.ndarray, chosen_views: list[np.ndarray],
+               pools: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+        """(W,) what the legs after each candidate add: a greedy rollout that, from the
+        candidate's waypoint (W, 5), takes at each depth the pool candidate whose view
+        (its turn, and its leg from the chain's last waypoint with ``leg_views``) adds the
+        most to the views of the chain so far (``chosen_views``, then the candidate's
+        particle-averaged ``views`` (W, N), then the rollout's), by the objective's
+        :meth:`~activescout.planning.objectives.Objective.gain`, summed over the filters.
+
+        Open loop: every view is scored against the same filters, as if no outcome came
+        in between (exact for the joint information of stationary targets; for moving
+        ones the later views' filters would have spread). The gains add up to the
+        chain's total, so the score of a candidate is that of its best rollout."""
+        pool_poses, pool_seen = pools
+        n_cells = weights.shape[1]
+        total = np.zeros(len(waypoints))
+        chains = [list(chosen_views) + [view] for view in views]
+        at = waypoints
+        for poses, seen in zip(pool_poses, pool_seen, strict=True):  # (W', P, 5), (W', P, N)
+            legs = (legs_visibility(belief, at, poses[:, 0], self.leg_views, n_cells)
+                    if self.leg_views else np.zeros((len(at), len(poses), n_cells)))
+            best_at = np.empty_like(at)
+            for c, chain in enumerate(chains):  # a chain's gains need its own views
+                flown = 1.0 - (1.0 - seen) * (1.0 - legs[c][:, None, :])  # (W', P, N)
+                gain = self.objective.gain(
+                    weights, flown.reshape(-1, n_cells), np.array(chain),
+                    self.detect_prob, self.false_alarm_prob, rng, cells_xy_m=self.cells_xy_m)
+                gain = gain.reshape(*flown.shape[:2], -1).mean(axis=1).sum(axis=1)
+                best = int(np.argmax(gain))
+                total[c] += gain[best]
+                chain.append(flown[best].mean(axis=0))
+                best_at[c] = poses[best, 0]
+            at = best_at
+        return total
+
     def _score_and_choose(self, belief: SceneBelief, weights: np.ndarray,
                           rng: np.random.Generator, particles: np.ndarray,
                           visibility: np.ndarray | None,
-                          chosen_views: list[np.ndarray]) -> Plan:
+                          chosen_views: list[np.ndarray],
+                          pools: tuple[np.ndarray, np.ndarray] | None = None) -> Plan:
         """The plan of one scout's candidates (W', P, 5) with visibility (W', P, N):
         detection terms (the marginal gain over ``chosen_views``, (N,) each, if any),
-        scene terms, scores and the choice."""
+        scene terms, with ``pools`` the rollout's gain after each (:meth:`_ahead`),
+        scores and the choice."""
         n_waypoints = len(particles)
         if visibility is None:
             detection = np.zeros((n_waypoints * self.n_particles, len(weights)))
@@ -317,12 +375,19 @@ class ScoutPlanner:
                 weights, flat_visibility, np.reshape(chosen_views, (-1, flat_visibility.shape[1])),
                 self.detect_prob, self.false_alarm_prob, rng, cells_xy_m=self.cells_xy_m)
         detection = detection.reshape(n_waypoints, self.n_particles, -1).mean(axis=1)
+        t1 = time.perf_counter()
+        ahead = None if pools is None or visibility is None else self._ahead(
+            belief, weights, rng, particles[:, 0], visibility.mean(axis=1), chosen_views,
+            pools)
         t2 = time.perf_counter()
         scene_terms = self._scene_terms(belief, particles.reshape(-1, 5))
         t3 = time.perf_counter()
         scores = self._scores(detection, scene_terms)
+        if ahead is not None:
+            scores = scores + self.lambda_ * ahead
         return Plan(particles, particles[:, 0], detection, scene_terms, scores,
-                    self._choose(detection, scores, rng), {"scene_scoring": t3 - t2})
+                    self._choose(detection, scores, rng),
+                    {"scene_scoring": t3 - t2, "ahead": t2 - t1}, ahead_terms=ahead)
 
     def _choose(self, detection: np.ndarray, scores: np.ndarray,
                 rng: np.random.Generator) -> int:
@@ -350,11 +415,19 @@ def leg_visibility(belief: SceneBelief, start_pose: np.ndarray, waypoints: np.nd
     straight line from ``start_pose`` to each waypoint (W, 5), the union (noisy-or) of a
     full yaw turn at each: the leg as the reference camera sweep flies it, whose yaw
     covers the whole circle on the way. Points the belief calls occupied see nothing."""
+    return legs_visibility(belief, np.asarray(start_pose)[None], waypoints, n_views,
+                           n_cells)[0]
+
+
+def legs_visibility(belief: SceneBelief, start_poses: np.ndarray, waypoints: np.ndarray,
+                    n_views: int, n_cells: int) -> np.ndarray:
+    """(S, W, N) :func:`leg_visibility` of the legs from each of ``start_poses`` (S, 5) to
+    each waypoint (W, 5), all in one visibility call."""
     fractions = np.arange(1, n_views + 1) / (n_views + 1)
-    start = np.asarray(start_pose, dtype=np.float64)
-    points = start + fractions[None, :, None] * (waypoints[:, None, :] - start)  # (W, L, 5)
+    start = np.asarray(start_poses, dtype=np.float64)[:, None, None, :]  # (S, 1, 1, 5)
+    points = start + fractions[None, None, :, None] * (waypoints[None, :, None, :] - start)
     seen = seen_from(belief, points.reshape(-1, 5), n_cells)
-    missed = (1.0 - seen).reshape(len(waypoints), n_views, -1).prod(axis=1)
+    missed = (1.0 - seen).reshape(len(start_poses), len(waypoints), n_views, -1).prod(axis=2)
     return 1.0 - missed
 
 
