@@ -59,6 +59,7 @@ BAD_CONFIG_VALUES = [
     ('choice_temperature = 0.0', "choice_temperature must be positive, got 0.0"),
     ('leg_views = -1', "leg_views must be >= 0, got -1"),
     ('horizon = 0', "horizon must be in [1, 4] planning steps, got 0"),
+    ('horizon_filters = "future"', "unknown horizon_filters 'future'; choose one of"),
     ('visibility_px = -2', "visibility_px must be >= 0, got -2"),
     ('nerf_steps = -1', "--nerf-steps must be >= 0, got -1"),
     ('pretrain_steps = 2', "--pretrain-steps pretrains a NeRF; policy 'gt-mi' has none"),

@@ -139,3 +139,13 @@ def test_aimed_candidates_are_a_share_of_the_candidates():
         EpisodeConfig(aimed_candidates=-1)
     with pytest.raises(UserError, match="aim_radius_m must be positive"):
         EpisodeConfig(aim_radius_m=0.0)
+
+
+def test_the_lookahead_scores_each_later_leg_at_its_time():
+    # the legs' views at control steps 15 + 30 d: the motion steps (every 10th) before
+    assert EpisodeConfig(horizon=3, horizon_filters="predicted").ahead_delays == (4, 7)
+    assert EpisodeConfig(horizon=3, horizon_filters="predicted", leg_views=0,
+                         predict_every=1).ahead_delays == (55, 85)
+    assert EpisodeConfig(horizon=3).ahead_delays == ()  # open loop
+    assert EpisodeConfig(horizon=3, horizon_filters="predicted",
+                         target_policy="stationary").ahead_delays == ()  # no motion step

@@ -151,14 +151,15 @@ def test_reference_survey_climbs_spinning_then_turns_at_the_survey_pitch(small_c
                                            (dict(spare_prior="inherit"), "errors"),
                                            (dict(planner_sees="sprite"), "scores"),
                                            (dict(cell_altitude_m=0.5), "scores"),
-                                           (dict(aimed_candidates=2), "scores")])
+                                           (dict(aimed_candidates=2), "scores"),
+                                           (dict(horizon=2), "scores")])
 def test_filter_and_planner_options_change_the_run(tmp_path, small_city, tiny_config, option,
                                                    table):
     """The targets' own rule, the sprite's cells in the miss update, and a fresh spare
     that keeps the misses so far move the filters (the errors change); counting the
     spare per missing target, or cells tested nearer the ground than the targets stand,
-    or candidates aimed at the filters' entropy, changes the MI scores the planner
-    records."""
+    or candidates aimed at the filters' entropy, or a lookahead, changes the MI scores
+    the planner records."""
     tables = {}
     for name, extra in (("default", {}), ("option", option)):
         run_episode(tiny_config.override(**extra), tmp_path / name, city=small_city)
@@ -219,3 +220,16 @@ def test_a_known_map_scout_does_not_depend_on_the_scene_weight(tmp_path, small_c
     assert tiny_config.lambda_ != 10.0
     pd.testing.assert_frame_equal(tables[0], tables[1])
     pd.testing.assert_frame_equal(tables[0], tables[2])
+
+
+def test_the_lookahead_scores_its_later_legs_against_the_predicted_filters(
+        tmp_path, small_city, tiny_config):
+    planning = {}
+    for rule in ("current", "predicted"):
+        config = tiny_config.override(horizon=2, horizon_filters=rule, planning_steps=1)
+        run_episode(config, tmp_path / rule, city=small_city)
+        planning[rule] = pd.read_csv(tmp_path / rule / "planning.csv")
+    current, predicted = planning["current"], planning["predicted"]
+    # the same candidates and first legs, the later leg scored against other filters
+    pd.testing.assert_series_equal(current["detection_sum"], predicted["detection_sum"])
+    assert not np.allclose(current["detection_sum_ahead"], predicted["detection_sum_ahead"])

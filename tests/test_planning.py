@@ -648,6 +648,15 @@ def test_the_lookahead_prefers_the_view_that_leaves_a_good_next_one():
     both = [brute_force_joint_mi(w[0], np.stack([v, follow_up]), 0.95, 1e-3) for v in views]
     np.testing.assert_allclose(ahead, np.array(both) - alone, rtol=1e-9)
     assert np.argmax(alone) == 0 and np.argmax(alone + ahead) == 1
+    # scored against the filters predicted to the later leg's time: a target that has
+    # moved towards cell 0, which no view sees, makes the follow-up worth less
+    moved = np.array([[0.5, 0.1, 0.1, 0.1, 0.1, 0.1]])
+    predicted = planner._ahead(None, w, np.random.default_rng(0), waypoints, views, [],
+                               pools, ahead_weights=[moved])
+    expected = [brute_force_joint_mi(moved[0], np.stack([v, follow_up]), 0.95, 1e-3)
+                - detection_information(moved, v[None], 0.95, 1e-3)[0, 0] for v in views]
+    np.testing.assert_allclose(predicted, expected, rtol=1e-9)
+    assert np.all(predicted < ahead)
 
 
 def test_a_longer_horizon_keeps_the_candidates_and_adds_the_rollout(wall_city):

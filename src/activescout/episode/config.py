@@ -61,6 +61,10 @@ JOINT_RULES = ("greedy", "independent")
 #: The longest lookahead (``horizon``): each planning step of it multiplies the views the
 #: planner scores by about the number of candidates.
 MAX_HORIZON = 4
+#: The filters the lookahead's later legs are scored against (``horizon_filters``):
+#: ``current``, the filters as they are (open loop); ``predicted``, each leg's predicted
+#: forward to its time by the motion model (stationary targets take no motion step).
+HORIZON_FILTERS = ("current", "predicted")
 #: How the planner counts the spare filter row (``spare_rows``; episode.loop).
 SPARE_ROWS = ("one", "missing")
 
@@ -178,6 +182,8 @@ class EpisodeConfig:
     # H > 1 adds what a greedy rollout of H - 1 further legs through fresh candidates
     # would see (planning.planner.ScoutPlanner._ahead; docs/design.md, "Lookahead")
     horizon: int = 1
+    # the filters the lookahead's later legs are scored against (HORIZON_FILTERS)
+    horizon_filters: str = "current"
     # also score every candidate's detection term over the true map, as gt-* would
     # (planning.csv ``detection_sum_true``): how far a NeRF scout's visibility is from
     # the truth. Read-only: it consumes no random draw, so the run is otherwise the same
@@ -233,6 +239,7 @@ class EpisodeConfig:
             ("survey", SURVEYS),
             ("visibility", VISIBILITY_METHODS),
             ("joint", JOINT_RULES),
+            ("horizon_filters", HORIZON_FILTERS),
             ("spare_rows", SPARE_ROWS),
             ("spare_prior", SPARE_PRIORS),
             ("filter_cells", FILTER_CELLS),
@@ -384,9 +391,27 @@ class EpisodeConfig:
         candidates are scored against the filters as they are."""
         if not (self.score_predicted and self.predicts):
             return 0
-        steps = self.control_steps / 2 if self.leg_views else (
+        return int(round(self._scored_views_after_steps / self.predict_every))
+
+    @property
+    def _scored_views_after_steps(self) -> float:
+        """Control steps from a planning step to the mean time of the views its
+        candidates are scored on: the middle of the leg with ``leg_views``, else the
+        middle of the final turn."""
+        return self.control_steps / 2 if self.leg_views else (
             self.control_steps - self.turn_steps / 2)
-        return int(round(steps / self.predict_every))
+
+    @property
+    def ahead_delays(self) -> tuple[int, ...]:
+        """Motion steps from a planning step to the views of each later leg of the
+        lookahead (``horizon_filters = "predicted"``); empty when the later legs take
+        the filters as they are (open loop, or targets that take no motion step)."""
+        if self.horizon <= 1 or self.horizon_filters != "predicted" or not self.predicts:
+            return ()
+        return tuple(  # the motion steps taken before the mean time of each leg's views
+            int((self._scored_views_after_steps + d * self.control_steps)
+                // self.predict_every)
+            for d in range(1, self.horizon))
 
     @property
     def total_steps(self) -> int:

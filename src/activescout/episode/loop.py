@@ -236,16 +236,24 @@ class Episode:
                 by_target.setdefault(d.target_index, d)
         return list(by_target.values())
 
+    def _weights_to_score(self, delay: int) -> np.ndarray:
+        """(F', N) the filter rows the planner scores views against, predicted ``delay``
+        motion steps ahead (0: as they are)."""
+        weights = (self.tracker.predicted_weights(delay) if delay
+                   else self.tracker.filter_weights())
+        return self.tracker.rows_to_score(
+            weights, known_targets=self.config.targets if self.config.spare_rows == "missing"
+            else None)
+
     def _plan_legs(self) -> np.ndarray:
         """(control_steps, K, 5) the poses of every scout's next leg."""
         timer, cfg, state = _Timer(), self.config, self.state
         with timer("belief_update"):
             belief_metrics = self.belief.update()
         with timer("planning"):
-            delay = cfg.scored_views_delay
-            weights = self.tracker.rows_to_score(
-                self.tracker.predicted_weights(delay) if delay else self.tracker.filter_weights(),
-                known_targets=cfg.targets if cfg.spare_rows == "missing" else None)
+            weights = self._weights_to_score(cfg.scored_views_delay)
+            ahead = None if not cfg.ahead_delays else [
+                self._weights_to_score(delay) for delay in cfg.ahead_delays]
             first = state.planning_step % cfg.scouts  # the greedy order rotates
             plans: list[Plan] = self.planner.plan_joint(
                 self.belief, weights, self.city.scene, self.rng, cfg.scouts,
@@ -254,6 +262,7 @@ class Episode:
                 joint=cfg.joint, separation_m=cfg.scout_separation_m,
                 trajectory_for=lambda _k, start, goal: self._trajectory(start, goal),
                 audit=self.audit,
+                ahead_weights=ahead,
             )
         with timer("trajectory"):
             legs = np.stack([self._clear_of_buildings(plan.trajectory.poses, start)

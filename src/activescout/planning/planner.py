@@ -124,6 +124,7 @@ class ScoutPlanner:
         separation_m: float = 0.0,
         trajectory_for: TrajectoryFn | None = None,
         audit: SceneBelief | None = None,
+        ahead_weights: list[np.ndarray] | None = None,
     ) -> list[Plan]:
         """One plan per scout (in scout order), each as :meth:`plan` scores them.
 
@@ -146,7 +147,9 @@ class ScoutPlanner:
         same view), the baseline the greedy rule must beat.
 
         ``audit``: a second belief (the true map) that scores the same candidates
-        (:meth:`_audit`) without touching the choice or ``rng``."""
+        (:meth:`_audit`) without touching the choice or ``rng``. ``ahead_weights``: with
+        ``horizon`` > 1, the filters (F, N) each later leg of the lookahead is scored
+        against, one per leg (predicted to its time); None: ``weights`` (open loop)."""
         order = list(range(n_scouts)) if order is None else list(order)
         particles = np.stack([self._sample(belief, scene, weights, rng)
                               for _ in range(n_scouts)])
@@ -168,7 +171,8 @@ class ScoutPlanner:
             own = particles[k][keep]
             own_visibility = None if visibility is None else visibility[k][keep]
             plan = self._score_and_choose(belief, weights, rng, own, own_visibility,
-                                          chosen_views if joint == "greedy" else [], pools)
+                                          chosen_views if joint == "greedy" else [], pools,
+                                          ahead_weights)
             seconds["scene_scoring"] += plan.seconds.pop("scene_scoring")
             seconds["visibility"] += plan.seconds.pop("ahead")
             if trajectory_for is not None:
@@ -323,7 +327,8 @@ class ScoutPlanner:
 
     def _ahead(self, belief: SceneBelief, weights: np.ndarray, rng: np.random.Generator,
                waypoints: np.ndarray, views: np.ndarray, chosen_views: list[np.ndarray],
-               pools: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+               pools: tuple[np.ndarray, np.ndarray],
+               ahead_weights: list[np.ndarray] | None = None) -> np.ndarray:
         """(W,) what the legs after each candidate add: a greedy rollout that, from the
         candidate's waypoint (W, 5), takes at each depth the pool candidate whose view
         (its turn, and its leg from the chain's last waypoint with ``leg_views``) adds the
@@ -331,23 +336,26 @@ class ScoutPlanner:
         particle-averaged ``views`` (W, N), then the rollout's), by the objective's
         :meth:`~activescout.planning.objectives.Objective.gain`, summed over the filters.
 
-        Open loop: every view is scored against the same filters, as if no outcome came
-        in between (exact for the joint information of stationary targets; for moving
-        ones the later views' filters would have spread). The gains add up to the
-        chain's total, so the score of a candidate is that of its best rollout."""
+        Open loop: no outcome comes in between, and every view is scored against the
+        same filters (exact for the joint information of stationary targets), or with
+        ``ahead_weights`` each leg against the filters predicted to its time, the
+        chain's earlier views counted as views of the same target (what they saw is
+        still discounted, less so than it should be once the target has moved). The
+        gains add up to the chain's total: the score of a candidate is its best rollout's."""
         pool_poses, pool_seen = pools
         n_cells = weights.shape[1]
         total = np.zeros(len(waypoints))
         chains = [list(chosen_views) + [view] for view in views]
         at = waypoints
-        for poses, seen in zip(pool_poses, pool_seen, strict=True):  # (W', P, 5), (W', P, N)
+        per_leg = ahead_weights or [weights] * len(pool_poses)
+        for poses, seen, leg_weights in zip(pool_poses, pool_seen, per_leg, strict=True):
             legs = (legs_visibility(belief, at, poses[:, 0], self.leg_views, n_cells)
                     if self.leg_views else np.zeros((len(at), len(poses), n_cells)))
             best_at = np.empty_like(at)
             for c, chain in enumerate(chains):  # a chain's gains need its own views
                 flown = 1.0 - (1.0 - seen) * (1.0 - legs[c][:, None, :])  # (W', P, N)
                 gain = self.objective.gain(
-                    weights, flown.reshape(-1, n_cells), np.array(chain),
+                    leg_weights, flown.reshape(-1, n_cells), np.array(chain),
                     self.detect_prob, self.false_alarm_prob, rng, cells_xy_m=self.cells_xy_m)
                 gain = gain.reshape(*flown.shape[:2], -1).mean(axis=1).sum(axis=1)
                 best = int(np.argmax(gain))
@@ -361,7 +369,8 @@ class ScoutPlanner:
                           rng: np.random.Generator, particles: np.ndarray,
                           visibility: np.ndarray | None,
                           chosen_views: list[np.ndarray],
-                          pools: tuple[np.ndarray, np.ndarray] | None = None) -> Plan:
+                          pools: tuple[np.ndarray, np.ndarray] | None = None,
+                          ahead_weights: list[np.ndarray] | None = None) -> Plan:
         """The plan of one scout's candidates (W', P, 5) with visibility (W', P, N):
         detection terms (the marginal gain over ``chosen_views``, (N,) each, if any),
         scene terms, with ``pools`` the rollout's gain after each (:meth:`_ahead`),
@@ -378,7 +387,7 @@ class ScoutPlanner:
         t1 = time.perf_counter()
         ahead = None if pools is None or visibility is None else self._ahead(
             belief, weights, rng, particles[:, 0], visibility.mean(axis=1), chosen_views,
-            pools)
+            pools, ahead_weights)
         t2 = time.perf_counter()
         scene_terms = self._scene_terms(belief, particles.reshape(-1, 5))
         t3 = time.perf_counter()
