@@ -58,10 +58,8 @@ def main() -> None:
     seen_true = truth.visible_cells_turn(poses) > 0
     print(f"{args.run_dir.name}, {args.checkpoint}: {len(poses)} candidate turns free in "
           f"the true map")
-    grid = nerf.occupancy
-    ground_top_m = float(grid.lo[2]) + (grid.ground_layer + 1) * float(grid.cell[2])
-    print(f"  the grid's ground layer tops out at {ground_top_m:.2f} m; the cells stand at "
-          f"{scene.cell_altitude(config.cell_altitude_m):.2f} m")
+    print(f"  the grid's ground layer tops out at {nerf.occupancy.ground_top_m:.2f} m; the "
+          f"cells stand at {scene.cell_altitude(config.cell_altitude_m):.2f} m")
     rules = [(o, "observed") for o in NERF_OCCLUDERS]
     if args.known_ground:
         rules.append(("closed", "known"))

@@ -165,7 +165,7 @@ def test_the_known_ground_hides_nothing_and_keeps_every_building_voxel(city, obs
     assert torch.equal(after[:, standing], before[:, standing])
     assert not after[:, bare].any() and torch.equal(after[layer + 1:], before[layer + 1:])
     # cells at 0.5 m stand under the ground voxel's top, at 2 m on this grid
-    assert float(grid.lo[2]) + (layer + 1) * float(grid.cell[2]) > 0.5
+    assert grid.ground_top_m > 0.5
     poses = poses[city.is_free(poses[:, :3], clearance_m=0.0)]
     truth = World(city, SCORING, cell_altitude_m=0.5).visible_cells_turn(
         poses, n_yaws=4, intrinsics=SCORING)

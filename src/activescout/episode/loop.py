@@ -252,8 +252,7 @@ class Episode:
             belief_metrics = self.belief.update()
         with timer("planning"):
             weights = self._weights_to_score(cfg.scored_views_delay)
-            ahead = None if not cfg.ahead_delays else [
-                self._weights_to_score(delay) for delay in cfg.ahead_delays]
+            ahead = [self._weights_to_score(delay) for delay in cfg.ahead_delays] or None
             first = state.planning_step % cfg.scouts  # the greedy order rotates
             plans: list[Plan] = self.planner.plan_joint(
                 self.belief, weights, self.city.scene, self.rng, cfg.scouts,

@@ -124,6 +124,11 @@ class OccupancyGrid:
         nz = int(self.dims[2])
         return int(np.clip(np.floor(-float(self.lo[2]) / float(self.cell[2])), 0, nz - 1))
 
+    @property
+    def ground_top_m(self) -> float:
+        """The top of the ground layer (m): where a bare observed ground column tops out."""
+        return float(self.lo[2]) + (self.ground_layer + 1) * float(self.cell[2])
+
     def column_tops_m(self, cells: torch.Tensor) -> np.ndarray:
         """(ny, nx) float64: for each (x, y) column of the flat cell mask ``cells``, the
         top of its highest marked cell (m); the bottom of the box where none is marked.

@@ -310,7 +310,7 @@ class ScoutPlanner:
                                n_cells)
                 for k in range(n_scouts)
             ])
-            visibility = 1.0 - (1.0 - visibility) * (1.0 - on_way[:, :, None, :])
+            visibility = seen_by_either(visibility, on_way[:, :, None, :])
         return visibility
 
     def _pools(self, belief: SceneBelief, scene, weights: np.ndarray,
@@ -350,10 +350,11 @@ class ScoutPlanner:
         per_leg = ahead_weights or [weights] * len(pool_poses)
         for poses, seen, leg_weights in zip(pool_poses, pool_seen, per_leg, strict=True):
             legs = (legs_visibility(belief, at, poses[:, 0], self.leg_views, n_cells)
-                    if self.leg_views else np.zeros((len(at), len(poses), n_cells)))
+                    if self.leg_views else None)
             best_at = np.empty_like(at)
             for c, chain in enumerate(chains):  # a chain's gains need its own views
-                flown = 1.0 - (1.0 - seen) * (1.0 - legs[c][:, None, :])  # (W', P, N)
+                # (W', P, N): the pool's turns, with the legs there from this chain's end
+                flown = seen if legs is None else seen_by_either(seen, legs[c][:, None, :])
                 gain = self.objective.gain(
                     leg_weights, flown.reshape(-1, n_cells), np.array(chain),
                     self.detect_prob, self.false_alarm_prob, rng, cells_xy_m=self.cells_xy_m)
@@ -438,6 +439,11 @@ def legs_visibility(belief: SceneBelief, start_poses: np.ndarray, waypoints: np.
     seen = seen_from(belief, points.reshape(-1, 5), n_cells)
     missed = (1.0 - seen).reshape(len(start_poses), len(waypoints), n_views, -1).prod(axis=2)
     return 1.0 - missed
+
+
+def seen_by_either(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The visibility of two independent views together (noisy-or), broadcast."""
+    return 1.0 - (1.0 - a) * (1.0 - b)
 
 
 def seen_from(belief: SceneBelief, poses: np.ndarray, n_cells: int) -> np.ndarray:
