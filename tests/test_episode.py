@@ -222,6 +222,34 @@ def test_a_known_map_scout_does_not_depend_on_the_scene_weight(tmp_path, small_c
     pd.testing.assert_frame_equal(tables[0], tables[2])
 
 
+def test_a_carried_plan_adds_the_rollouts_next_leg_to_each_later_step(
+        monkeypatch, tmp_path, small_city, tiny_config):
+    from activescout.planning.planner import ScoutPlanner
+
+    plan_joint, calls = ScoutPlanner.plan_joint, []
+
+    def recorded(self, *args, **kwargs):  # (the leg carried in, the legs planned next)
+        plans = plan_joint(self, *args, **kwargs)
+        calls.append((kwargs["carried"], [plan.next_leg for plan in plans]))
+        return plans
+
+    monkeypatch.setattr(ScoutPlanner, "plan_joint", recorded)
+    planning = {}
+    for carry in (False, True):
+        calls.clear()
+        config = tiny_config.override(horizon=2, carry_plan=carry, planning_steps=3)
+        run_episode(config, tmp_path / str(carry), city=small_city)
+        planning[carry] = pd.read_csv(tmp_path / str(carry) / "planning.csv")
+    assert calls[0][0] is None  # each step carries in the leg the one before planned next
+    for (_, planned), (carried, _) in zip(calls[:-1], calls[1:], strict=True):
+        np.testing.assert_array_equal(carried, np.stack(planned))
+    counts = planning[True].groupby("planning_step").size().tolist()
+    assert counts == [tiny_config.candidates] + [tiny_config.candidates + 1] * 2
+    assert planning[False].groupby("planning_step").size().tolist() == [tiny_config.candidates] * 3
+    first = [table[table.planning_step == 0] for table in planning.values()]
+    pd.testing.assert_frame_equal(*first)  # nothing to carry yet: the same first step
+
+
 def test_the_lookahead_scores_its_later_legs_against_the_predicted_filters(
         tmp_path, small_city, tiny_config):
     planning = {}

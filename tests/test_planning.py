@@ -643,7 +643,7 @@ def test_the_lookahead_prefers_the_view_that_leaves_a_good_next_one():
     waypoints = np.zeros((2, 5))
     pools = (np.zeros((1, 1, 1, 5)), follow_up[None, None, None])
     planner = _planner("mi", leg_views=0, horizon=2, n_particles=1)
-    ahead = planner._ahead(None, w, np.random.default_rng(0), waypoints, views, [], pools)
+    ahead, _ = planner._ahead(None, w, np.random.default_rng(0), waypoints, views, [], pools)
     alone = detection_information(w, views, 0.95, 1e-3)[:, 0]
     both = [brute_force_joint_mi(w[0], np.stack([v, follow_up]), 0.95, 1e-3) for v in views]
     np.testing.assert_allclose(ahead, np.array(both) - alone, rtol=1e-9)
@@ -651,12 +651,61 @@ def test_the_lookahead_prefers_the_view_that_leaves_a_good_next_one():
     # scored against the filters predicted to the later leg's time: a target that has
     # moved towards cell 0, which no view sees, makes the follow-up worth less
     moved = np.array([[0.5, 0.1, 0.1, 0.1, 0.1, 0.1]])
-    predicted = planner._ahead(None, w, np.random.default_rng(0), waypoints, views, [],
-                               pools, ahead_weights=[moved])
+    predicted, _ = planner._ahead(None, w, np.random.default_rng(0), waypoints, views, [],
+                                  pools, ahead_weights=[moved])
     expected = [brute_force_joint_mi(moved[0], np.stack([v, follow_up]), 0.95, 1e-3)
                 - detection_information(moved, v[None], 0.95, 1e-3)[0, 0] for v in views]
     np.testing.assert_allclose(predicted, expected, rtol=1e-9)
     assert np.all(predicted < ahead)
+
+
+def test_the_rollout_names_the_leg_it_would_fly_after_each_candidate():
+    # Six cells, one target uniform over them. After c0 (cell 5) the pool's second view
+    # (cell 0, unseen) adds more than its first (cell 5 again); after c1 (cells 0-1) the
+    # first (cell 5) splits the four cells c1 did not see, the second only c1's two.
+    w = np.full((1, 6), 1 / 6)
+    views = np.array([[0, 0, 0, 0, 0, 1], [1, 1, 0, 0, 0, 0]], dtype=float)
+    pool_views = np.array([[0, 0, 0, 0, 0, 1], [1, 0, 0, 0, 0, 0]], dtype=float)
+    pool_poses = np.array([[[10.0, 0, 0, 0, 0]], [[20.0, 0, 0, 0, 0]]])  # (W', P, 5)
+    pools = (pool_poses[None], pool_views[None, :, None])
+    planner = _planner("mi", leg_views=0, horizon=2, n_particles=1)
+    _, following = planner._ahead(None, w, np.random.default_rng(0), np.zeros((2, 5)),
+                                  views, [], pools)
+    joint = [[brute_force_joint_mi(w[0], np.stack([v, f]), 0.95, 1e-3) for f in pool_views]
+             for v in views]
+    assert [int(np.argmax(row)) for row in joint] == [1, 0]
+    np.testing.assert_array_equal(following, pool_poses[[1, 0]])
+
+
+class _NearBelief(_CountingBelief):
+    """Sees the cells within 150 m of each pose: a view that depends on its pose alone."""
+
+    def visible_cells_turn(self, poses):
+        self.rendered += len(poses)
+        offsets = self.city.grid.centres_m[None] - poses[:, None, :2]
+        return (np.linalg.norm(offsets, axis=2) < 150.0).astype(float)
+
+
+def test_a_carried_leg_joins_the_fresh_candidates_as_the_last(wall_city):
+    belief = _NearBelief(wall_city)
+    start = np.array([-150.0, 0.0, 100.0, 0.0, -30.0])
+    weights = np.full((2, wall_city.grid.n_cells), 1.0 / wall_city.grid.n_cells)
+    planner = _planner("mi", leg_views=2, horizon=2)
+    plain = planner.plan(belief, weights, wall_city.scene, np.random.default_rng(5),
+                         start_pose=start)
+    assert plain.ahead_next.shape == plain.particles.shape
+    np.testing.assert_array_equal(plain.next_leg, plain.ahead_next[plain.chosen])
+    leg = plain.next_leg
+    carried = planner.plan_joint(belief, weights, wall_city.scene, np.random.default_rng(5),
+                                 1, start_poses=start[None], carried=leg[None])[0]
+    # the same draws, pools and rollouts, and the carried leg scored beside them
+    assert len(carried.waypoints) == len(plain.waypoints) + 1
+    np.testing.assert_array_equal(carried.particles[:-1], plain.particles)
+    np.testing.assert_array_equal(carried.particles[-1], leg)
+    np.testing.assert_allclose(carried.detection_terms[:-1], plain.detection_terms)
+    np.testing.assert_allclose(carried.ahead_terms[:-1], plain.ahead_terms)
+    assert _planner("mi", leg_views=2).plan(belief, weights, wall_city.scene,
+                                            np.random.default_rng(5)).next_leg is None
 
 
 def test_a_longer_horizon_keeps_the_candidates_and_adds_the_rollout(wall_city):

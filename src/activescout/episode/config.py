@@ -184,6 +184,9 @@ class EpisodeConfig:
     horizon: int = 1
     # the filters the lookahead's later legs are scored against (HORIZON_FILTERS)
     horizon_filters: str = "current"
+    # with horizon > 1: each planning step's candidates also hold the leg the previous
+    # step's rollout planned after the one flown (receding horizon, warm-started)
+    carry_plan: bool = False
     # also score every candidate's detection term over the true map, as gt-* would
     # (planning.csv ``detection_sum_true``): how far a NeRF scout's visibility is from
     # the truth. Read-only: it consumes no random draw, so the run is otherwise the same
@@ -330,6 +333,8 @@ class EpisodeConfig:
         _require(self.leg_views >= 0, f"leg_views must be >= 0, got {self.leg_views}")
         _require(1 <= self.horizon <= MAX_HORIZON,
                  f"horizon must be in [1, {MAX_HORIZON}] planning steps, got {self.horizon}")
+        _require(not self.carry_plan or self.horizon > 1,
+                 "carry_plan carries the lookahead's next leg; use it with horizon >= 2")
         _require(self.visibility_px >= 0, f"visibility_px must be >= 0, got {self.visibility_px}")
         _require(self.nerf_steps >= 0, f"{_flag('nerf_steps')} must be >= 0, got {self.nerf_steps}")
         _require(self.psnr_pixels >= 0, f"psnr_pixels must be >= 0, got {self.psnr_pixels}")

@@ -55,6 +55,8 @@ class EpisodeState:
     poses: np.ndarray = field(default_factory=lambda: np.zeros((1, 5)))  # (K, 5) every scout's
     target_cells: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     errors_m: list[np.ndarray] = field(default_factory=list)
+    #: (K, P, 5) the legs the last planning step's lookahead planned next (carry_plan)
+    next_legs: np.ndarray | None = None
 
 
 class Episode:
@@ -262,7 +264,9 @@ class Episode:
                 trajectory_for=lambda _k, start, goal: self._trajectory(start, goal),
                 audit=self.audit,
                 ahead_weights=ahead,
+                carried=state.next_legs,
             )
+            state.next_legs = self._legs_to_carry(plans)
         with timer("trajectory"):
             legs = np.stack([self._clear_of_buildings(plan.trajectory.poses, start)
                              for plan, start in zip(plans, state.poses, strict=True)], axis=1)
@@ -286,6 +290,14 @@ class Episode:
             self.recorder.scout_plan(state.step, k, plans[k], plans[k].trajectory)
         self._warn_close_legs(legs)
         return legs
+
+    def _legs_to_carry(self, plans: list[Plan]) -> np.ndarray | None:
+        """(K, P, 5) the next legs of the lookahead (``carry_plan``), one per scout; None
+        without it or when a scout held (the pools then stay as drawn for every scout)."""
+        legs = [plan.next_leg for plan in plans]
+        if not self.config.carry_plan or any(leg is None for leg in legs):
+            return None
+        return np.stack(legs)
 
     def _trajectory(self, start_pose: np.ndarray, goal: np.ndarray):
         cfg = self.config

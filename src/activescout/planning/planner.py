@@ -53,10 +53,19 @@ class Plan:
     #: (W,) with ``horizon`` > 1: the detection gain, summed over the filters, of the
     #: greedy rollout of the legs after each candidate (in ``scores`` times lambda)
     ahead_terms: np.ndarray | None = None
+    #: (W, P, 5) with ``horizon`` > 1: the pose particles of the leg the rollout takes
+    #: after each candidate, its first pick (:meth:`ScoutPlanner._ahead`)
+    ahead_next: np.ndarray | None = None
 
     @property
     def goal(self) -> np.ndarray:
         return self.hold_pose if self.held else self.waypoints[self.chosen]
+
+    @property
+    def next_leg(self) -> np.ndarray | None:
+        """(P, 5) the leg the lookahead planned after the chosen one; None without a
+        rollout or for a scout that held."""
+        return None if self.held or self.ahead_next is None else self.ahead_next[self.chosen]
 
     @property
     def chosen_score(self) -> float:
@@ -125,6 +134,7 @@ class ScoutPlanner:
         trajectory_for: TrajectoryFn | None = None,
         audit: SceneBelief | None = None,
         ahead_weights: list[np.ndarray] | None = None,
+        carried: np.ndarray | None = None,
     ) -> list[Plan]:
         """One plan per scout (in scout order), each as :meth:`plan` scores them.
 
@@ -149,10 +159,15 @@ class ScoutPlanner:
         ``audit``: a second belief (the true map) that scores the same candidates
         (:meth:`_audit`) without touching the choice or ``rng``. ``ahead_weights``: with
         ``horizon`` > 1, the filters (F, N) each later leg of the lookahead is scored
-        against, one per leg (predicted to its time); None: ``weights`` (open loop)."""
+        against, one per leg (predicted to its time); None: ``weights`` (open loop).
+        ``carried`` (K, P, 5): one candidate per scout that its pool holds besides the
+        fresh draws, as its last (the leg the previous step's rollout planned after
+        the one flown, :attr:`Plan.next_leg`); the draws are those without it."""
         order = list(range(n_scouts)) if order is None else list(order)
         particles = np.stack([self._sample(belief, scene, weights, rng)
                               for _ in range(n_scouts)])
+        if carried is not None:
+            particles = np.concatenate([particles, np.asarray(carried)[:, None]], axis=1)
         t0 = time.perf_counter()
         visibility = self._visibility(belief, particles, start_poses, weights.shape[1])
         pools = self._pools(belief, scene, weights, rng, visibility is not None)
@@ -328,8 +343,10 @@ class ScoutPlanner:
     def _ahead(self, belief: SceneBelief, weights: np.ndarray, rng: np.random.Generator,
                waypoints: np.ndarray, views: np.ndarray, chosen_views: list[np.ndarray],
                pools: tuple[np.ndarray, np.ndarray],
-               ahead_weights: list[np.ndarray] | None = None) -> np.ndarray:
-        """(W,) what the legs after each candidate add: a greedy rollout that, from the
+               ahead_weights: list[np.ndarray] | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """(W,) what the legs after each candidate add, and (W, P, 5) the pose particles
+        of the rollout's first pick after each: a greedy rollout that, from the
         candidate's waypoint (W, 5), takes at each depth the pool candidate whose view
         (its turn, and its leg from the chain's last waypoint with ``leg_views``) adds the
         most to the views of the chain so far (``chosen_views``, then the candidate's
@@ -345,10 +362,12 @@ class ScoutPlanner:
         pool_poses, pool_seen = pools
         n_cells = weights.shape[1]
         total = np.zeros(len(waypoints))
+        first_picks = np.zeros(len(waypoints), dtype=int)
         chains = [list(chosen_views) + [view] for view in views]
         at = waypoints
         per_leg = ahead_weights or [weights] * len(pool_poses)
-        for poses, seen, leg_weights in zip(pool_poses, pool_seen, per_leg, strict=True):
+        for depth, (poses, seen, leg_weights) in enumerate(
+                zip(pool_poses, pool_seen, per_leg, strict=True)):
             legs = (legs_visibility(belief, at, poses[:, 0], self.leg_views, n_cells)
                     if self.leg_views else None)
             best_at = np.empty_like(at)
@@ -360,11 +379,13 @@ class ScoutPlanner:
                     self.detect_prob, self.false_alarm_prob, rng, cells_xy_m=self.cells_xy_m)
                 gain = gain.reshape(*flown.shape[:2], -1).mean(axis=1).sum(axis=1)
                 best = int(np.argmax(gain))
+                if depth == 0:
+                    first_picks[c] = best
                 total[c] += gain[best]
                 chain.append(flown[best].mean(axis=0))
                 best_at[c] = poses[best, 0]
             at = best_at
-        return total
+        return total, pool_poses[0][first_picks]
 
     def _score_and_choose(self, belief: SceneBelief, weights: np.ndarray,
                           rng: np.random.Generator, particles: np.ndarray,
@@ -386,9 +407,11 @@ class ScoutPlanner:
                 self.detect_prob, self.false_alarm_prob, rng, cells_xy_m=self.cells_xy_m)
         detection = detection.reshape(n_waypoints, self.n_particles, -1).mean(axis=1)
         t1 = time.perf_counter()
-        ahead = None if pools is None or visibility is None else self._ahead(
-            belief, weights, rng, particles[:, 0], visibility.mean(axis=1), chosen_views,
-            pools, ahead_weights)
+        ahead = ahead_next = None
+        if pools is not None and visibility is not None:
+            ahead, ahead_next = self._ahead(
+                belief, weights, rng, particles[:, 0], visibility.mean(axis=1),
+                chosen_views, pools, ahead_weights)
         t2 = time.perf_counter()
         scene_terms = self._scene_terms(belief, particles.reshape(-1, 5))
         t3 = time.perf_counter()
@@ -397,7 +420,8 @@ class ScoutPlanner:
             scores = scores + self.lambda_ * ahead
         return Plan(particles, particles[:, 0], detection, scene_terms, scores,
                     self._choose(detection, scores, rng),
-                    {"scene_scoring": t3 - t2, "ahead": t2 - t1}, ahead_terms=ahead)
+                    {"scene_scoring": t3 - t2, "ahead": t2 - t1}, ahead_terms=ahead,
+                    ahead_next=ahead_next)
 
     def _choose(self, detection: np.ndarray, scores: np.ndarray,
                 rng: np.random.Generator) -> int:
