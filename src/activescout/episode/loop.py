@@ -294,10 +294,10 @@ class Episode:
     def _legs_to_carry(self, plans: list[Plan]) -> np.ndarray | None:
         """(K, P, 5) the next legs of the lookahead (``carry_plan``), one per scout; None
         without it or when a scout held (the pools then stay as drawn for every scout)."""
-        legs = [plan.next_leg for plan in plans]
-        if not self.config.carry_plan or any(leg is None for leg in legs):
+        if not self.config.carry_plan:
             return None
-        return np.stack(legs)
+        legs = [plan.next_leg for plan in plans]
+        return None if any(leg is None for leg in legs) else np.stack(legs)
 
     def _trajectory(self, start_pose: np.ndarray, goal: np.ndarray):
         cfg = self.config

@@ -362,15 +362,14 @@ class ScoutPlanner:
         pool_poses, pool_seen = pools
         n_cells = weights.shape[1]
         total = np.zeros(len(waypoints))
-        first_picks = np.zeros(len(waypoints), dtype=int)
+        picks = []  # (W,) per depth: the pool candidate each chain takes
         chains = [list(chosen_views) + [view] for view in views]
         at = waypoints
         per_leg = ahead_weights or [weights] * len(pool_poses)
-        for depth, (poses, seen, leg_weights) in enumerate(
-                zip(pool_poses, pool_seen, per_leg, strict=True)):
+        for poses, seen, leg_weights in zip(pool_poses, pool_seen, per_leg, strict=True):
             legs = (legs_visibility(belief, at, poses[:, 0], self.leg_views, n_cells)
                     if self.leg_views else None)
-            best_at = np.empty_like(at)
+            picks.append(np.empty(len(chains), dtype=int))
             for c, chain in enumerate(chains):  # a chain's gains need its own views
                 # (W', P, N): the pool's turns, with the legs there from this chain's end
                 flown = seen if legs is None else seen_by_either(seen, legs[c][:, None, :])
@@ -378,14 +377,11 @@ class ScoutPlanner:
                     leg_weights, flown.reshape(-1, n_cells), np.array(chain),
                     self.detect_prob, self.false_alarm_prob, rng, cells_xy_m=self.cells_xy_m)
                 gain = gain.reshape(*flown.shape[:2], -1).mean(axis=1).sum(axis=1)
-                best = int(np.argmax(gain))
-                if depth == 0:
-                    first_picks[c] = best
+                best = picks[-1][c] = int(np.argmax(gain))
                 total[c] += gain[best]
                 chain.append(flown[best].mean(axis=0))
-                best_at[c] = poses[best, 0]
-            at = best_at
-        return total, pool_poses[0][first_picks]
+            at = poses[picks[-1], 0]
+        return total, pool_poses[0][picks[0]]
 
     def _score_and_choose(self, belief: SceneBelief, weights: np.ndarray,
                           rng: np.random.Generator, particles: np.ndarray,
