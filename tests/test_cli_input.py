@@ -61,6 +61,9 @@ BAD_CONFIG_VALUES = [
     ('horizon = 0', "horizon must be in [1, 4] planning steps, got 0"),
     ('horizon_filters = "future"', "unknown horizon_filters 'future'; choose one of"),
     ('carry_plan = true', "carry_plan carries the lookahead's next leg; use it with horizon >= 2"),
+    ('flight_cost = -1.0', "flight_cost must be >= 0, got -1.0"),
+    ('flight_cost = 1.0', "flight_cost predicts the targets' move by their rule; use it with "
+                          "hiding_model = true"),
     ('visibility_px = -2', "visibility_px must be >= 0, got -2"),
     ('nerf_steps = -1', "--nerf-steps must be >= 0, got -1"),
     ('pretrain_steps = 2', "--pretrain-steps pretrains a NeRF; policy 'gt-mi' has none"),

@@ -261,3 +261,20 @@ def test_the_lookahead_scores_its_later_legs_against_the_predicted_filters(
     # the same candidates and first legs, the later leg scored against other filters
     pd.testing.assert_series_equal(current["detection_sum"], predicted["detection_sum"])
     assert not np.allclose(current["detection_sum_ahead"], predicted["detection_sum_ahead"])
+
+
+def test_the_flight_cost_is_scored_until_the_targets_choose_no_more(tmp_path, small_city,
+                                                                    tiny_config):
+    config = tiny_config.override(hiding_model=True, flight_cost=0.5, planning_steps=4,
+                                  seen_reset_every=2)
+    run_episode(config, tmp_path / "run", city=small_city)
+    planning = pd.read_csv(tmp_path / "run" / "planning.csv")
+    costed = planning.groupby("planning_step")["flight_cost"].apply(lambda c: c.notna().all())
+    # step 1's views are wiped before the targets choose at step 2; step 3 is the last
+    assert costed.tolist() == [True, False, True, False]
+    rows = planning[planning.flight_cost.notna()]
+    assert rows.flight_cost.abs().max() > 0
+    np.testing.assert_allclose(
+        rows.score, config.lambda_ * (rows.detection_sum - 0.5 * rows.flight_cost))
+    for _, step in planning.groupby("planning_step"):
+        assert step.score.idxmax() == step[step.chosen == 1].index[0]

@@ -4,6 +4,7 @@ import itertools
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 from activescout.maps.synthetic import box_city
 from activescout.planning import (
@@ -725,3 +726,39 @@ def test_a_longer_horizon_keeps_the_candidates_and_adds_the_rollout(wall_city):
     # two pools of 6 x 2 turns, and each depth's legs from 6 chain ends to 6 waypoints
     # (points inside the wall are not rendered)
     assert rendered + 2 * 12 < belief.rendered - rendered <= rendered + 2 * 12 + 2 * 36 * 2
+
+
+@pytest.mark.parametrize("weight", [0.0, 2.0])
+def test_the_planner_takes_the_flight_cost_off_each_candidates_score(wall_city, weight):
+    from activescout.planning.flight import FlightModel
+
+    belief = _NearBelief(wall_city)
+    grid = wall_city.grid
+    rng = np.random.default_rng(4)
+    weights = rng.dirichlet(np.full(grid.n_cells, 0.05), size=2)
+    flight = FlightModel(np.zeros(grid.n_cells, dtype=bool),
+                         lambda seen: _scatter_on(grid, seen), grid.centres_m, grid.cell_size_m)
+    plain = _planner("mi").plan_joint(belief, weights, wall_city.scene,
+                                      np.random.default_rng(5), 1)[0]
+    costed = _planner("mi", flight_weight=weight).plan_joint(
+        belief, weights, wall_city.scene, np.random.default_rng(5), 1, flight=flight)[0]
+    np.testing.assert_array_equal(costed.waypoints, plain.waypoints)
+    np.testing.assert_array_equal(costed.detection_terms, plain.detection_terms)
+    if not weight:
+        assert costed.flight_terms is None
+        np.testing.assert_array_equal(costed.scores, plain.scores)
+        return
+    assert np.ptp(costed.flight_terms) > 0
+    np.testing.assert_allclose(costed.scores, plain.scores - 10.0 * weight * costed.flight_terms)
+    assert costed.chosen == int(np.argmax(costed.scores))
+
+
+def _scatter_on(grid, seen):
+    """A seen cell's mass goes to the unseen cell farthest from it (a wide move)."""
+    unseen = np.flatnonzero(~seen)
+    if not len(unseen):
+        return sp.identity(grid.n_cells, format="csr")
+    d = np.linalg.norm(grid.centres_m[:, None] - grid.centres_m[unseen][None], axis=-1)
+    to = np.where(seen, unseen[np.argmax(d, axis=1)], np.arange(grid.n_cells))
+    return sp.csr_matrix((np.ones(grid.n_cells), (np.arange(grid.n_cells), to)),
+                         shape=(grid.n_cells, grid.n_cells))

@@ -187,6 +187,10 @@ class EpisodeConfig:
     # with horizon > 1: each planning step's candidates also hold the leg the previous
     # step's rollout planned after the one flown (receding horizon, warm-started)
     carry_plan: bool = False
+    # with hiding_model: what a candidate's seen cells add to the filters' entropy in the
+    # targets' next move (they run from what was seen; planning.flight), in nats per nat of
+    # detection information, taken off its score. 0: views cost nothing (the paper)
+    flight_cost: float = 0.0
     # also score every candidate's detection term over the true map, as gt-* would
     # (planning.csv ``detection_sum_true``): how far a NeRF scout's visibility is from
     # the truth. Read-only: it consumes no random draw, so the run is otherwise the same
@@ -335,6 +339,10 @@ class EpisodeConfig:
                  f"horizon must be in [1, {MAX_HORIZON}] planning steps, got {self.horizon}")
         _require(not self.carry_plan or self.horizon > 1,
                  "carry_plan carries the lookahead's next leg; use it with horizon >= 2")
+        _require(self.flight_cost >= 0, f"flight_cost must be >= 0, got {self.flight_cost}")
+        _require(not self.flight_cost or self.hiding_model,
+                 "flight_cost predicts the targets' move by their rule; use it with "
+                 "hiding_model = true")
         _require(self.visibility_px >= 0, f"visibility_px must be >= 0, got {self.visibility_px}")
         _require(self.nerf_steps >= 0, f"{_flag('nerf_steps')} must be >= 0, got {self.nerf_steps}")
         _require(self.psnr_pixels >= 0, f"psnr_pixels must be >= 0, got {self.psnr_pixels}")

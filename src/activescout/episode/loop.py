@@ -33,6 +33,7 @@ from activescout.episode.config import EpisodeConfig
 from activescout.episode.scouts import closest_pair_m, survey_starts
 from activescout.episode.survey import reference_survey_poses, survey_poses
 from activescout.maps import CityMap
+from activescout.planning.flight import FlightModel
 from activescout.planning.objectives import OBJECTIVES
 from activescout.planning.planner import Plan, ScoutPlanner
 from activescout.planning.trajectory import plan_trajectory, reference_camera_sweep
@@ -106,6 +107,7 @@ class Episode:
             control_steps=config.control_steps,
             turn_steps=config.turn_steps,
             horizon=config.horizon,
+            flight_weight=config.flight_cost,
         )
         #: the true map, scoring the same candidates for planning.csv (audit_true_map)
         self.audit = ground_truth_belief(config, world) if config.audit_true_map else None
@@ -265,6 +267,7 @@ class Episode:
                 audit=self.audit,
                 ahead_weights=ahead,
                 carried=state.next_legs,
+                flight=self._flight_model(),
             )
             state.next_legs = self._legs_to_carry(plans)
         with timer("trajectory"):
@@ -290,6 +293,18 @@ class Episode:
             self.recorder.scout_plan(state.step, k, plans[k], plans[k].trajectory)
         self._warn_close_legs(legs)
         return legs
+
+    def _flight_model(self) -> FlightModel | None:
+        """The targets' next move for the planner's flight cost: their rule given the
+        seen buffer; None without ``flight_cost``, after the last planning step, or when
+        the buffer is emptied before the targets next choose (the views then move no one)."""
+        cfg, k = self.config, self.state.planning_step
+        emptied = cfg.seen_reset == "before" and cfg.seen_reset_before(k + 1)
+        if not cfg.flight_cost or emptied or k + 1 >= cfg.planning_steps:
+            return None
+        grid = self.city.grid
+        return FlightModel(self.seen.mask, self.targets.transition, grid.centres_m,
+                           grid.cell_size_m)
 
     def _legs_to_carry(self, plans: list[Plan]) -> np.ndarray | None:
         """(K, P, 5) the next legs of the lookahead (``carry_plan``), one per scout; None

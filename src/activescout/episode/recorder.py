@@ -177,6 +177,8 @@ class EpisodeRecorder:
                 row["detection_sum_true"] = plan.true_detection_terms[c].sum()
             if plan.ahead_terms is not None:
                 row["detection_sum_ahead"] = plan.ahead_terms[c]
+            if plan.flight_terms is not None:
+                row["flight_cost"] = plan.flight_terms[c]
             row.update({f"scene_{k}": v[c] for k, v in plan.scene_terms.items()})
             row["detection_by_filter"] = " ".join(f"{v:.6g}" for v in plan.detection_terms[c])
             row.update(

@@ -22,6 +22,7 @@ import numpy as np
 from activescout.belief.base import SCENE_TERMS, SceneBelief
 from activescout.planning.candidates import entropy_aims, sample_candidates
 from activescout.planning.choose import choose
+from activescout.planning.flight import FlightModel, flight_cost
 from activescout.planning.objectives import Objective, reference_choice
 from activescout.planning.trajectory import Trajectory, nominal_legs
 
@@ -56,6 +57,10 @@ class Plan:
     #: (W, P, 5) with ``horizon`` > 1: the pose particles of the leg the rollout takes
     #: after each candidate, its first pick (:meth:`ScoutPlanner._ahead`)
     ahead_next: np.ndarray | None = None
+    #: (W,) with ``flight_weight`` and a flight model: the entropy (nats, summed over the
+    #: filters) the targets' next move gains from each candidate's seen cells
+    #: (planning.flight; in ``scores`` times -lambda times ``flight_weight``)
+    flight_terms: np.ndarray | None = None
 
     @property
     def goal(self) -> np.ndarray:
@@ -101,6 +106,9 @@ class ScoutPlanner:
     # planning steps a candidate is scored over: 1 = its own leg and turn (the paper's,
     # myopic); H > 1 adds a greedy rollout of H - 1 legs after it (:meth:`_ahead`)
     horizon: int = 1
+    # nats of the filters' entropy gained in the targets' next move (planning.flight), per
+    # nat of detection information, subtracted from a candidate's score; 0: not scored
+    flight_weight: float = 0.0
 
     def plan(
         self,
@@ -135,6 +143,7 @@ class ScoutPlanner:
         audit: SceneBelief | None = None,
         ahead_weights: list[np.ndarray] | None = None,
         carried: np.ndarray | None = None,
+        flight: FlightModel | None = None,
     ) -> list[Plan]:
         """One plan per scout (in scout order), each as :meth:`plan` scores them.
 
@@ -162,7 +171,11 @@ class ScoutPlanner:
         against, one per leg (predicted to its time); None: ``weights`` (open loop).
         ``carried`` (K, P, 5): one candidate per scout that its pool holds besides the
         fresh draws, as its last (the leg the previous step's rollout planned after
-        the one flown, :attr:`Plan.next_leg`); the draws are those without it."""
+        the one flown, :attr:`Plan.next_leg`); the draws are those without it.
+        ``flight``: the targets' next move given the seen buffer; with ``flight_weight``
+        each candidate's score loses what its seen cells add to the filters' entropy in
+        that move (:func:`~activescout.planning.flight.flight_cost`, given the views the
+        scouts before it chose under ``joint="greedy"``)."""
         order = list(range(n_scouts)) if order is None else list(order)
         particles = np.stack([self._sample(belief, scene, weights, rng)
                               for _ in range(n_scouts)])
@@ -187,7 +200,7 @@ class ScoutPlanner:
             own_visibility = None if visibility is None else visibility[k][keep]
             plan = self._score_and_choose(belief, weights, rng, own, own_visibility,
                                           chosen_views if joint == "greedy" else [], pools,
-                                          ahead_weights)
+                                          ahead_weights, flight)
             seconds["scene_scoring"] += plan.seconds.pop("scene_scoring")
             seconds["visibility"] += plan.seconds.pop("ahead")
             if trajectory_for is not None:
@@ -388,11 +401,12 @@ class ScoutPlanner:
                           visibility: np.ndarray | None,
                           chosen_views: list[np.ndarray],
                           pools: tuple[np.ndarray, np.ndarray] | None = None,
-                          ahead_weights: list[np.ndarray] | None = None) -> Plan:
+                          ahead_weights: list[np.ndarray] | None = None,
+                          flight: FlightModel | None = None) -> Plan:
         """The plan of one scout's candidates (W', P, 5) with visibility (W', P, N):
         detection terms (the marginal gain over ``chosen_views``, (N,) each, if any),
-        scene terms, with ``pools`` the rollout's gain after each (:meth:`_ahead`),
-        scores and the choice."""
+        scene terms, with ``pools`` the rollout's gain after each (:meth:`_ahead`), with
+        ``flight`` the cost of each in the targets' next move, scores and the choice."""
         n_waypoints = len(particles)
         if visibility is None:
             detection = np.zeros((n_waypoints * self.n_particles, len(weights)))
@@ -414,10 +428,17 @@ class ScoutPlanner:
         scores = self._scores(detection, scene_terms)
         if ahead is not None:
             scores = scores + self.lambda_ * ahead
+        flight_terms = None
+        if flight is not None and self.flight_weight and visibility is not None:
+            flight_terms = flight_cost(
+                weights, visibility.mean(axis=1),
+                np.reshape(chosen_views, (-1, visibility.shape[-1])), flight,
+                self.detect_prob, self.false_alarm_prob).sum(axis=1)
+            scores = scores - self.lambda_ * self.flight_weight * flight_terms
         return Plan(particles, particles[:, 0], detection, scene_terms, scores,
                     self._choose(detection, scores, rng),
                     {"scene_scoring": t3 - t2, "ahead": t2 - t1}, ahead_terms=ahead,
-                    ahead_next=ahead_next)
+                    ahead_next=ahead_next, flight_terms=flight_terms)
 
     def _choose(self, detection: np.ndarray, scores: np.ndarray,
                 rng: np.random.Generator) -> int:
