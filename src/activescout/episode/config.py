@@ -187,9 +187,9 @@ class EpisodeConfig:
     # with horizon > 1: each planning step's candidates also hold the leg the previous
     # step's rollout planned after the one flown (receding horizon, warm-started)
     carry_plan: bool = False
-    # with hiding_model: what a candidate's seen cells add to the filters' entropy in the
-    # targets' next move (they run from what was seen; planning.flight), in nats per nat of
-    # detection information, taken off its score. 0: views cost nothing (the paper)
+    # with hiding_model: what a candidate's seen cells add to the filters' spatial width
+    # (nats) in the targets' next move (they run from what was seen; planning.flight), per
+    # nat of detection information, taken off its score. 0: views cost nothing (the paper)
     flight_cost: float = 0.0
     # also score every candidate's detection term over the true map, as gt-* would
     # (planning.csv ``detection_sum_true``): how far a NeRF scout's visibility is from

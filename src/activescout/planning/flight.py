@@ -25,6 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from activescout.planning.objectives import outcome_masses
+
 #: ``motion(seen (N,) bool) -> (N, N)`` sparse: where a target in cell s stands after its
 #: next move given the seen buffer (targets.ActiveHiding.transition)
 MotionFn = Callable[[np.ndarray], object]
@@ -66,23 +68,14 @@ def flight_cost(weights: np.ndarray, visibility: np.ndarray, chosen: np.ndarray,
     stay = model.motion(base)
     cost = np.empty((len(visibility), len(weights)))
     for c, view in enumerate(visibility):  # one move per candidate: its own seen cells
-        outcomes = _outcomes(weights, view, detect_prob, false_alarm_prob)
+        # (F, 2, N) each filter's mass times the likelihood of a detect, of a miss: the
+        # posterior w_z unnormalised (spread_entropy normalises), P(z) its sum
+        masses = outcome_masses(weights, view[None], detect_prob, false_alarm_prob)
         moved = model.motion(base | (view > SEEN_THRESHOLD))
-        cost[c] = sum(p * (_moved_spread(moved, w, model) - _moved_spread(stay, w, model))
-                      for p, w in outcomes)
+        cost[c] = sum(masses[:, z].sum(axis=1) * (_moved_spread(moved, masses[:, z], model)
+                                                  - _moved_spread(stay, masses[:, z], model))
+                      for z in range(2))
     return cost
-
-
-def _outcomes(weights: np.ndarray, view: np.ndarray, detect_prob: float,
-              false_alarm_prob: float) -> list[tuple[np.ndarray, np.ndarray]]:
-    """[(P(z) (F,), w_z (F, N))] for z = detect, miss: each filter's posterior after it."""
-    q = detect_prob * view + false_alarm_prob * (1.0 - view)  # (N,) P(detect | cell)
-    out = []
-    for likelihood in (q, 1.0 - q):
-        joint = weights * likelihood
-        p_z = joint.sum(axis=1)
-        out.append((p_z, joint / np.maximum(p_z, 1e-300)[:, None]))
-    return out
 
 
 def _moved_spread(transition, weights: np.ndarray, model: FlightModel) -> np.ndarray:

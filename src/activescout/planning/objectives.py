@@ -198,7 +198,7 @@ def outcome_likelihoods(chosen_q: np.ndarray) -> np.ndarray:
     return likelihoods
 
 
-def _outcome_masses(weights: np.ndarray, chosen: np.ndarray, detect_prob: float,
+def outcome_masses(weights: np.ndarray, chosen: np.ndarray, detect_prob: float,
                     false_alarm_prob: float) -> np.ndarray:
     """(F, M, N) each filter's mass times the likelihood of each of the M = 2^m joint
     outcomes of the chosen views (m, N)."""
@@ -212,7 +212,7 @@ def _split(weights: np.ndarray, visibility: np.ndarray, chosen: np.ndarray,
     times the outcome's likelihood (F, M, N), P(o, z_c = 1) (F, M, C), P(o) (F, M) and the
     candidates' detection probabilities q (C, N)."""
     q = false_alarm_prob + (detect_prob - false_alarm_prob) * visibility
-    masses = _outcome_masses(weights, chosen, detect_prob, false_alarm_prob)
+    masses = outcome_masses(weights, chosen, detect_prob, false_alarm_prob)
     f, m, n = masses.shape
     # one 2-D product, (C, N) @ (N, F M): numpy's BLAS takes this orientation ~15x faster
     # than (F M, N) @ q.T, whose right operand is a transposed view
@@ -282,7 +282,7 @@ def expected_error_reduction(weights: np.ndarray, visibility: np.ndarray,
     _check_prob(false_alarm_prob, "false_alarm_prob")
     cells_xy_m = np.asarray(cells_xy_m, dtype=np.float64)
     chosen = np.zeros((0, weights.shape[1])) if chosen is None else np.atleast_2d(chosen)
-    base = _outcome_masses(weights, chosen, detect_prob, false_alarm_prob)  # (F, M, N)
+    base = outcome_masses(weights, chosen, detect_prob, false_alarm_prob)  # (F, M, N)
     before = _mean_distance(base, cells_xy_m).sum(axis=1)  # (F,)
     out = np.empty((len(visibility), len(weights)))
     for i in range(0, len(visibility), _ROWS):

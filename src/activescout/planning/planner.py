@@ -57,8 +57,8 @@ class Plan:
     #: (W, P, 5) with ``horizon`` > 1: the pose particles of the leg the rollout takes
     #: after each candidate, its first pick (:meth:`ScoutPlanner._ahead`)
     ahead_next: np.ndarray | None = None
-    #: (W,) with ``flight_weight`` and a flight model: the entropy (nats, summed over the
-    #: filters) the targets' next move gains from each candidate's seen cells
+    #: (W,) with ``flight_weight`` and a flight model: the spatial width (nats, summed over
+    #: the filters) the targets' next move gains from each candidate's seen cells
     #: (planning.flight; in ``scores`` times -lambda times ``flight_weight``)
     flight_terms: np.ndarray | None = None
 
@@ -106,8 +106,8 @@ class ScoutPlanner:
     # planning steps a candidate is scored over: 1 = its own leg and turn (the paper's,
     # myopic); H > 1 adds a greedy rollout of H - 1 legs after it (:meth:`_ahead`)
     horizon: int = 1
-    # nats of the filters' entropy gained in the targets' next move (planning.flight), per
-    # nat of detection information, subtracted from a candidate's score; 0: not scored
+    # nats of the filters' spatial width gained in the targets' next move (planning.flight),
+    # per nat of detection information, subtracted from a candidate's score; 0: not scored
     flight_weight: float = 0.0
 
     def plan(
@@ -173,7 +173,7 @@ class ScoutPlanner:
         fresh draws, as its last (the leg the previous step's rollout planned after
         the one flown, :attr:`Plan.next_leg`); the draws are those without it.
         ``flight``: the targets' next move given the seen buffer; with ``flight_weight``
-        each candidate's score loses what its seen cells add to the filters' entropy in
+        each candidate's score loses what its seen cells add to the filters' width in
         that move (:func:`~activescout.planning.flight.flight_cost`, given the views the
         scouts before it chose under ``joint="greedy"``)."""
         order = list(range(n_scouts)) if order is None else list(order)
