@@ -8,9 +8,9 @@ detection information the choice kept.
 
 A folder is a run folder or holds run folders (a sweep's ``--out``). One line per group
 of runs with the same map, policy, target policy, scouts, joint rule, lambda, NeRF
-training (steps a phase, pretraining steps), ``nerf_ground``, ``hiding_model`` and
-``flight_cost`` (None: recorded before the field); runs not complete (still running,
-killed) are left out with a line on stderr. Means over its runs of
+training (steps a phase, pretraining steps), ``nerf_ground``, ``hiding_model``,
+``flight_cost`` (None: recorded before the field) and candidates a scout; runs not
+complete (still running, killed) are left out with a line on stderr. Means over its runs of
 
 * the mean tracking error (posterior mean) over control steps 0-300, 300-600, 600-900
   and 900 to the end;
@@ -42,7 +42,7 @@ from scipy import stats
 
 STRETCHES = ((0, 300), (300, 600), (600, 900), (900, None))
 GROUP = ("map", "policy", "target_policy", "scouts", "joint", "lambda_", "nerf_steps",
-         "pretrain_steps", "nerf_ground", "hiding_model", "flight_cost")
+         "pretrain_steps", "nerf_ground", "hiding_model", "flight_cost", "candidates")
 
 
 def tracking(metrics: pd.DataFrame) -> list[float]:
