@@ -5,22 +5,24 @@ docs/results.md's "Ten new seeds" (several scouts against the default one scout)
         [--baseline-label TEXT]
 
 FOLDERS is one or more run folders or folders of runs (a sweep's ``--out``),
-comma-separated, each a glob pattern (``runs/flight/w6/*scouts2*``); runs pair by map
-and seed. One panel per
-map: a point per seed, the baseline's TE mean on x and the setting's on y, with the
-lines y = x (no gain) and y = 0.7 x (30 % lower); the legend gives each setting's mean
-reduction over the paired seeds.
+comma-separated, each a glob pattern (``runs/flight/w6/*scouts2*``); a pattern that
+matches nothing is an error. Runs pair by map and seed. One panel per map: a point per
+seed, the baseline's TE mean on x and the setting's on y, with the lines y = x (no gain)
+and y = 0.7 x (30 % lower); the legend gives each setting's mean reduction over the
+paired seeds.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 from collections import defaultdict
 from glob import glob
 from pathlib import Path
 
 import numpy as np
 
+from activescout.errors import UserError
 from activescout.report.plots import plt, save, scout_color
 from activescout.report.runs import load_runs
 
@@ -29,7 +31,8 @@ def te_by_map_seed(folders: str) -> dict[str, dict[int, float]]:
     """{map: {seed: TE mean in m}} over the complete runs at or below the comma-separated
     glob patterns ``folders``."""
     table: dict[str, dict[int, float]] = defaultdict(dict)
-    paths = [Path(p) for pattern in folders.split(",") for p in sorted(glob(pattern))]
+    # a pattern with no match stays as given, so that load_runs names it as missing
+    paths = [Path(p) for pattern in folders.split(",") for p in sorted(glob(pattern)) or [pattern]]
     for run in load_runs(paths):
         if run.status == "complete":
             table[run.map][run.seed] = run.tracking_error()["te_mean_m"]
@@ -67,4 +70,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except UserError as error:  # a missing folder, no runs: one line, not a traceback
+        sys.exit(f"error: {error}")

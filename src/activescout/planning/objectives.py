@@ -199,7 +199,7 @@ def outcome_likelihoods(chosen_q: np.ndarray) -> np.ndarray:
 
 
 def outcome_masses(weights: np.ndarray, chosen: np.ndarray, detect_prob: float,
-                    false_alarm_prob: float) -> np.ndarray:
+                   false_alarm_prob: float) -> np.ndarray:
     """(F, M, N) each filter's mass times the likelihood of each of the M = 2^m joint
     outcomes of the chosen views (m, N)."""
     return weights[:, None, :] * outcome_likelihoods(
